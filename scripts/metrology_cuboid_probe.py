@@ -11,6 +11,7 @@ the depth error image of the cuboid to PNG.
 """
 from __future__ import annotations
 
+import json
 import sys
 
 import numpy as np
@@ -37,7 +38,10 @@ def main(argv):
     for i, x in enumerate(argv):
         if x == "--param":
             k, v = argv[i + 1].split("=", 1)
-            params[k] = float(v) if v.replace(".", "", 1).lstrip("-").isdigit() else v
+            try:  # VALUE as JSON, like the command line's --param (true/false, 9, 0.57, "census")
+                params[k] = json.loads(v)
+            except json.JSONDecodeError:
+                params[k] = v
     sensor = make_sensor(sensor_name, preset=preset, **params)
     rows, fig, _ = S.measure_cuboid(unit, scene, sensor, config, S._rng(unit, config))
     for r in rows:

@@ -14,6 +14,33 @@ def test_list_and_make_sensor_errors():
         ss.make_sensor("ideal", preset="fast")
 
 
+def test_parameter_of_the_wrong_type_is_refused_by_every_sensor():
+    """A string "false" for a bool parameter used to be truthy and left the feature on without a word."""
+    import dataclasses
+
+    checked = 0
+    for name in ss.list_sensors():
+        cls = ss.sensors.sensor_class(name)
+        for f in dataclasses.fields(cls.Params):
+            d = f.default
+            if isinstance(d, bool):
+                wrong = "false"
+            elif isinstance(d, int):
+                wrong = d + 0.5
+            elif isinstance(d, float):
+                wrong = "1.0"
+            else:
+                continue
+            with pytest.raises(ValueError, match=f"{name}.*wrong type.*{f.name}="):
+                ss.make_sensor(name, **{f.name: wrong})
+            checked += 1
+        # the right types still pass (an int where a float is expected too)
+        floats = [f.name for f in dataclasses.fields(cls.Params) if type(f.default) is float]
+        if floats:
+            ss.make_sensor(name, **{floats[0]: 1})
+    assert checked > 50
+
+
 def test_ideal_measurement_equals_truth(ideal_frame):
     f = ideal_frame
     np.testing.assert_array_equal(f.depth_m, f.truth.depth_m)

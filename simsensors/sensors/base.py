@@ -24,6 +24,35 @@ def seed_sequence(seed: int, *keys) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(ints))
 
 
+def _check_param_types(sensor: str, Params, params: dict) -> None:
+    """Refuse a user override whose type cannot be the field's: the field's default decides (a bool field
+    takes only a bool, an int field an integer, a float field a number, a str field a string). Without it,
+    ``hole_filling="false"`` was a truthy string and silently left the filter on."""
+    bad = []
+    for f in dataclasses.fields(Params):
+        if f.name not in params or f.default is dataclasses.MISSING:
+            continue
+        v, d = params[f.name], f.default
+        if isinstance(d, bool):
+            ok = isinstance(v, (bool, np.bool_))
+            want = "true or false"
+        elif isinstance(d, int):
+            ok = isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+            want = "an integer"
+        elif isinstance(d, float):
+            ok = isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+            want = "a number"
+        elif isinstance(d, str):
+            ok = isinstance(v, str)
+            want = "a string"
+        else:
+            continue  # None, tuples, dataclasses: the Params' own checks decide
+        if not ok:
+            bad.append(f"{f.name}={v!r} ({type(v).__name__}; expected {want}, like the default {d!r})")
+    if bad:
+        raise ValueError(f"sensor {sensor!r}: parameter(s) of the wrong type: {'; '.join(bad)}")
+
+
 class Sensor:
     """Base of all sensors; see the module docstring."""
 
@@ -47,6 +76,7 @@ class Sensor:
         if unknown:
             raise ValueError(f"sensor {self.name!r}: unknown parameter(s) {', '.join(unknown)}; "
                              f"valid: {', '.join(sorted(names))}")
+        _check_param_types(self.name, self.Params, params)
         overrides.update(params)
         self.preset = preset
         self.params = self.Params(**overrides)
