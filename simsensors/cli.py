@@ -184,6 +184,32 @@ def cmd_study(a) -> int:
     raise UsageError(f"unknown study {a.study!r}")
 
 
+def cmd_compare(a) -> int:
+    from .metrology.compare import STATUS_ORDER, compare_studies, write_comparison
+    metrics = [m for m in (a.metrics or "").split(",") if m] or None
+    labels = None
+    if a.labels:
+        labels = [x.strip() for x in a.labels.split(",")]
+        if len(labels) != 2 or not all(labels):
+            raise UsageError(f"--labels takes two names separated by a comma, got {a.labels!r}")
+    if a.most < 0:
+        raise UsageError(f"--most must be >= 0, got {a.most}")
+    try:
+        cmp = compare_studies(a.base, a.other, metrics=metrics, rel=a.rel, abs_tol=a.abs_tol)
+        path = write_comparison(cmp, a.out, labels=labels, most=a.most)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    ca, cb = cmp.counts("base"), cmp.counts("other")
+    fmt = lambda c: " / ".join(str(c.get(s, 0)) for s in STATUS_ORDER[:3])  # noqa: E731
+    print(f"findings reproduced / partly / not: base {fmt(ca)}, other {fmt(cb)}")
+    print(f"findings that changed status ({len(cmp.changed)}):")
+    for f in cmp.changed:
+        print(f"  {f['id']:4s} {f['status_base'] or '-'} -> {f['status_other'] or '-'}")
+    print(f"values that moved: {len(cmp.values)} of {cmp.n_values}")
+    print(f"wrote {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="simsensors", description="Physically rendered depth-camera simulator")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -237,6 +263,21 @@ def build_parser() -> argparse.ArgumentParser:
                     help="thesis: rewrite figures, findings and report.html of a finished study in --out from its "
                          "results.csv, without running units")
     st.set_defaults(fn=cmd_study)
+
+    cp = sub.add_parser("compare", help="two finished thesis studies side by side (findings with evidence, moved "
+                                        "values): comparison.html + CSVs")
+    cp.add_argument("base", help="a finished study's --out directory (the reference)")
+    cp.add_argument("other", help="the study to compare with it (e.g. run with --roi segment or --param)")
+    cp.add_argument("--out", required=True, help="directory for comparison.html and the CSVs")
+    cp.add_argument("--labels", default=None, metavar="BASE,OTHER",
+                    help="names of the two runs in the report (default: their ROI where it differs, else the "
+                         "directory names)")
+    cp.add_argument("--metrics", default="", help="comma-separated metrics to compare (default: all but run times)")
+    cp.add_argument("--rel", type=float, default=0.05, help="relative change a value must exceed (default 0.05)")
+    cp.add_argument("--abs", dest="abs_tol", type=float, default=0.1,
+                    help="absolute change a value must exceed, in its unit (default 0.1)")
+    cp.add_argument("--most", type=int, default=200, help="moved values listed in the HTML (default 200)")
+    cp.set_defaults(fn=cmd_compare)
     return p
 
 

@@ -640,7 +640,7 @@ run_thesis_study({str(tmp_path / 'out')!r}, sensors=["ideal"], scenes=[pedal, sc
             p.kill()
 
 
-def test_compare_studies_script_lists_changed_findings_and_values(tmp_path):
+def test_compare_studies_script_lists_changed_findings_and_values(tmp_path, capsys):
     import importlib.util
     spec = importlib.util.spec_from_file_location("compare_studies",
                                                   Path(__file__).parents[1] / "scripts" / "compare_studies.py")
@@ -661,12 +661,13 @@ def test_compare_studies_script_lists_changed_findings_and_values(tmp_path):
             w.writeheader()
             w.writerow({"id": "2b", "status": status})
             w.writerow({"id": "2c", "status": "partly reproduced"})
-    findings, vals = cs.compare(tmp_path / "a", tmp_path / "b")
-    assert findings == [("2b", "reproduced", "not reproduced")]
+    assert cs.main([str(tmp_path / "a"), str(tmp_path / "b")]) == 0
+    said = capsys.readouterr().out
+    assert "2b   reproduced -> not reproduced" in said and "2c" not in said
     # E_f moved 50 %; E_d by 0.2 % (below the default 5 %); timings are ignored
-    assert [(k[-1], a, b) for _, k, a, b in vals] == [("E_f", 1.0, 1.5)]
-    with pytest.raises(SystemExit, match="not found"):
-        cs.compare(tmp_path / "a", tmp_path / "nosuch")
+    assert "moved (|change| > 0.1 and > 5 %): 1," in said and "E_f              1 -> 1.5" in said
+    with pytest.raises(SystemExit, match="nosuch is not a directory"):
+        cs.main([str(tmp_path / "a"), str(tmp_path / "nosuch")])
 
 
 def test_repeats_capture_every_configuration_with_its_own_seed(perturbed, tmp_path):

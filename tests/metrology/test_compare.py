@@ -1,0 +1,111 @@
+"""Two thesis studies side by side (`simsensors compare`): which findings changed, which values moved."""
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+
+from simsensors.cli import main
+from simsensors.metrology.compare import KEY, compare_studies, write_comparison
+
+FCOLS = ("id", "item", "claim", "criterion", "status", "evidence", "per_repeat", "repeat_seeds")
+
+
+def _study(d, findings, results, roi):
+    d.mkdir(parents=True)
+    with open(d / "findings.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(FCOLS)
+        for i, status, ev in findings:
+            w.writerow([i, i[0], f"claim {i}", f"criterion {i}", status, ev, "", ""])
+    cols = (*KEY, "value", "unit")
+    with open(d / "results.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(cols)
+        for r in results:
+            w.writerow([r.get(c, "") for c in cols])
+    (d / "run.json").write_text(json.dumps({"config": {"roi": roi, "quick": True, "sensor_params": {}},
+                                            "sensors": ["d415"], "n_units": 2}))
+    return d
+
+
+def _row(metric, value, distance=500, sensor="d415", experiment="board"):
+    return {"experiment": experiment, "sensor": sensor, "preset": "high_accuracy", "artefact": "board",
+            "material": "wood", "distance_mm": distance, "angle_deg": 0, "metric": metric, "value": value,
+            "unit": "mm"}
+
+
+@pytest.fixture
+def two_studies(tmp_path):
+    a = _study(tmp_path / "a", [("1a", "reproduced", "E 1 mm"), ("2a", "not reproduced", "E 9 mm"),
+                                ("10", "partly reproduced", "x")],
+               [_row("E_f", 1.0), _row("E_f", 2.0, 1000), _row("E_d", 5.0), _row("pipeline_time", 3.0),
+                _row("E_f", 4.0, 2000), _row("E_f", 6.0, 2000),  # two rows under one key: mean 5.0
+                _row("E_p", 7.0, experiment="cuboid")], "truth")
+    b = _study(tmp_path / "b", [("1a", "reproduced", "E 1.1 mm"), ("2a", "reproduced", "E 0.9 mm"),
+                                ("10", "partly reproduced", "y")],
+               [_row("E_f", 1.04), _row("E_f", 3.0, 1000), _row("E_d", 5.05), _row("pipeline_time", 30.0),
+                _row("E_f", 5.0, 2000), _row("E_m", 2.0, experiment="pedal")], "segment")
+    return a, b
+
+
+def test_changed_findings_and_moved_values(two_studies):
+    a, b = two_studies
+    cmp = compare_studies(a, b)
+    assert [f["id"] for f in cmp.findings] == ["1a", "2a", "10"]  # item order, not string order
+    assert [(f["id"], f["status_base"], f["status_other"]) for f in cmp.changed] == [
+        ("2a", "not reproduced", "reproduced")]
+    assert cmp.counts("base")["not reproduced"] == 1 and cmp.counts("other")["reproduced"] == 2
+    moved = {(v["experiment"], v["metric"], v["distance_mm"]): v for v in cmp.values}
+    # 1.0 -> 1.04 is under the 0.1 mm floor, 5.0 -> 5.05 too; the mean of two rows (5.0) equals the other's 5.0;
+    # run times are never compared
+    assert set(moved) == {("board", "E_f", "1000"), ("cuboid", "E_p", "500"), ("pedal", "E_m", "500")}
+    v = moved[("board", "E_f", "1000")]
+    assert v["base"] == 2.0 and v["other"] == 3.0 and v["change"] == pytest.approx(1.0)
+    assert v["rel_change"] == pytest.approx(0.5)
+    assert moved[("cuboid", "E_p", "500")]["other"] is None  # gone from the other study
+    assert moved[("pedal", "E_m", "500")]["base"] is None    # new in the other study
+    # a tighter tolerance lists the small moves too; a metric filter keeps only that metric
+    tight = compare_studies(a, b, rel=0.001, abs_tol=0.001)
+    assert ("board", "E_d", "500") in {(v["experiment"], v["metric"], v["distance_mm"]) for v in tight.values}
+    assert {v["metric"] for v in compare_studies(a, b, metrics=["E_p"]).values} == {"E_p"}
+
+
+def test_written_report_names_both_runs(two_studies, tmp_path):
+    a, b = two_studies
+    out = tmp_path / "cmp"
+    page = write_comparison(compare_studies(a, b), out)
+    text = page.read_text()
+    assert "ROI truth" in text and "ROI segment" in text  # labels from the differing ROI
+    assert "E 9 mm" in text and "E 0.9 mm" in text       # both evidences
+    with open(out / "comparison_findings.csv", newline="") as fh:
+        rows = {r["id"]: r for r in csv.DictReader(fh)}
+    assert rows["2a"]["changed"] == "True" and rows["1a"]["changed"] == "False"
+    with open(out / "comparison_values.csv", newline="") as fh:
+        assert len(list(csv.DictReader(fh))) == 3
+    assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_cli_compare_and_its_errors(two_studies, tmp_path, capsys):
+    a, b = two_studies
+    out = tmp_path / "cli"
+    assert main(["compare", str(a), str(b), "--out", str(out), "--labels", "masks,thesis"]) == 0
+    said = capsys.readouterr().out
+    assert "2a   not reproduced -> reproduced" in said and "base 1 / 1 / 1, other 2 / 1 / 0" in said
+    assert "masks" in (out / "comparison.html").read_text()
+    # a directory that is not a finished study: one clear line, exit 2, nothing written
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    bad_out = tmp_path / "never"
+    assert main(["compare", str(a), str(empty), "--out", str(bad_out)]) == 2
+    err = capsys.readouterr().err
+    assert "findings.csv not found" in err and str(empty) in err
+    assert not bad_out.exists()
+    assert main(["compare", str(a), str(tmp_path / "nowhere"), "--out", str(bad_out)]) == 2
+    assert "is not a directory" in capsys.readouterr().err
+    assert main(["compare", str(a), str(b), "--out", str(bad_out), "--labels", "one"]) == 2
+    assert "--labels" in capsys.readouterr().err
+    assert main(["compare", str(a), str(b), "--out", str(bad_out), "--rel", "-1"]) == 2
+    assert "tolerances" in capsys.readouterr().err
+    assert not bad_out.exists()
