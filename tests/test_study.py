@@ -488,6 +488,38 @@ def test_segmentation_rois_as_the_thesis_did(tmp_path):
         run_thesis_study(tmp_path / "bad", sensors=["ideal"], scenes=scenes[:1], config=StudyConfig(roi="magic"))
 
 
+def test_wall_takes_the_board_shots_mask_under_segmentation(tmp_path):
+    from simsensors.metrology.study import plan_units
+    """The thesis segmented each wall shot with the mask of the board shot at the same distance and angle
+    (its section 4.5): a wall is uniform, so segmenting it alone takes whatever the search window holds."""
+    scenes = tiny_scenes(pedal=False)
+    wall = next(s for s in scenes if s["name"] == "tiny_wall")
+    board = next(s for s in scenes if s["name"] == "tiny_board")
+    board_1m = {**board, "name": "tiny_board_1m",
+                "objects": [{**board["objects"][0], "position_m": [0, 0, 1.009]}],
+                "meta": _meta("board", 1000, material="wood",
+                              roi={"centre_m": [0, 0, 1.0], "normal": [0, 0, -1], "size_m": [0.4, 0.3]})}
+    cfg = StudyConfig(sensor_params={"ideal": SMALL}, roi="depth", figures=False)
+    units, _, _ = plan_units(["ideal"], cfg, scenes=[wall, board, board_1m])
+    by = {u.scene_name: u for u in units}
+    assert by["tiny_wall"].roi_scene[0] == "tiny_board_1m" and by["tiny_board"].roi_scene is None
+    assert plan_units(["ideal"], StudyConfig(sensor_params={"ideal": SMALL}), scenes=[wall, board_1m])[0][0].roi_scene \
+        is None                                                  # the truth ROI needs no board
+    assert run_thesis_study(tmp_path / "with", sensors=["ideal"], scenes=[wall, board_1m], config=cfg,
+                            progress=False) == 0
+    rows = read_results(tmp_path / "with" / "results.csv")
+    n_board = [r["n_points"] for r in rows if r["metric"] == "E_f" and r["experiment"] == "board"][0]
+    wrow = [r for r in rows if r["metric"] == "E_f" and r["experiment"] == "wall"][0]
+    assert wrow["roi"] == "depth (board mask)" and wrow["n_points"] == n_board
+    assert values(rows, "E_d_vs_truth", experiment="wall")[0] == pytest.approx(0.0, abs=0.01)
+    # without a board at that distance the wall is segmented alone, and its window holds more than the board
+    assert run_thesis_study(tmp_path / "alone", sensors=["ideal"], scenes=[wall], config=cfg, progress=False) == 0
+    alone = [r for r in read_results(tmp_path / "alone" / "results.csv")
+             if r["metric"] == "E_d" and r["experiment"] == "wall"][0]
+    assert alone["roi"] == "depth" and "segmented alone" in alone["note"]
+    assert alone["n_points"] > 1.2 * n_board
+
+
 def test_plane_depth_roi_follows_the_measured_depth(perturbed, tmp_path):
     """Depth segmentation of a board takes its band from the MEASURED depth: a board read 0.25 m too far
     (as the ToF reads a far board through room multipath) keeps all of its points and its bias, instead

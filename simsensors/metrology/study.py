@@ -248,6 +248,9 @@ class Unit:
     meta: dict
     reduced_pedal: bool = False   # an ablation preset in the full study: pedal scanned with the quick frames
     repeat: int = 0               # which capture of the configuration (StudyConfig.repeats)
+    # a wall shot under a segmentation ROI: (name, ref) of the board shot at the same distance and angle,
+    # whose ROI mask the thesis reused for the wall (its section 4.5); None: the wall is segmented itself
+    roi_scene: tuple | None = None
 
     @property
     def preset_label(self) -> str:
@@ -409,6 +412,12 @@ def plan_units(sensors, config: StudyConfig, scenes=None):
     """
     exps = discover_experiments(scenes, config.quick, config.experiments)
     units, skipped = [], []
+    wall_boards = {}
+    if config.roi != "truth" and exps.get("wall"):
+        # the thesis took each wall shot's ROI from the board shot at the same distance and angle (its
+        # section 4.5), so every board of the scene set counts, also those a quick study does not run
+        for name, ref, meta in discover_experiments(scenes, False, ("board",)).get("board", []):
+            wall_boards.setdefault((meta.get("distance_mm"), meta.get("angle_deg")), (name, ref))
     for e, lst in exps.items():
         if not lst:
             skipped.append({"experiment": e, "sensor": "*", "preset": "*", "scene": "",
@@ -427,8 +436,10 @@ def plan_units(sensors, config: StudyConfig, scenes=None):
                 for name, ref, meta in lst:
                     reduced = (e == "pedal" and not config.quick and config.pedal_frames is None
                                and p not in main and p is not None)
+                    roi_scene = (wall_boards.get((meta.get("distance_mm"), meta.get("angle_deg")))
+                                 if e == "wall" else None)
                     for r in range(int(config.repeats)):
-                        units.append(Unit(e, s, p, name, ref, meta, reduced, r))
+                        units.append(Unit(e, s, p, name, ref, meta, reduced, r, roi_scene))
     return units, skipped, {e: len(v) for e, v in exps.items()}
 
 
@@ -504,6 +515,8 @@ def _fingerprint(unit: Unit, config: StudyConfig) -> str:
          "pipelines": list(config.pipelines) if unit.experiment == "pedal" else None}
     if unit.experiment == "pedal":
         d["pedal_stream"] = bool(config.pedal_stream)
+    if unit.roi_scene is not None:
+        d["roi_scene"] = f"{unit.roi_scene[0]}:{_scene_hash(unit.roi_scene[1])}"
     return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
@@ -723,21 +736,19 @@ PLANE_SEGMENT_EROSION_PX = 3
 PLANE_SEGMENT_PERCENTILES = (1.0, 99.0)
 
 
-def measure_plane(unit, scene, sensor, config, rng):
-    """E_d, E_d_vs_truth, E_f (with spread), F and the valid share of one board or wall shot."""
+def _plane_roi(scene, meta, frame, method):
+    """(truth mask, Roi) of a board or wall shot: the truth pixels of its front face cut to the ROI rectangle
+    of the scene meta, and the ROI by ``method`` (:func:`simsensors.metrology.roi.select_roi`)."""
     from . import roi as R
-    from .iso import VDI_TRIM_FRACTION, flatness
-    from .measures import distance_error, flat_form_error
 
     obj, truth = _plane_target(scene)
-    meta = unit.meta
-    roi_meta = meta.get("roi") or {}
+    roi_meta = (meta or {}).get("roi") or {}
     normal = np.asarray(roi_meta.get("normal", truth["plane"]["normal"]), float)
     centre = np.asarray(roi_meta.get("centre_m", truth.get("front_centre_m", obj.position_m)), float)
     size = roi_meta.get("size_m", truth.get("size_m", [0.8, 0.6])[:2])
-    frame = sensor.capture(scene, seed=capture_seed(config.seed, unit.scene_name))
     tmask = (R.instance_mask(frame, [obj.instance_id, *obj.part_ids]) & R.facing_mask(frame, normal)
              & R.plane_rectangle_mask(frame, centre, obj.R[:, 0], obj.R[:, 1], (size[0] / 2.0, size[1] / 2.0)))
+
     def seg(fr, window):
         # the band an operator reads off the MEASURED depth of the artefact (the thesis' ToF ROI): the
         # measured depths of its interior, away from the mixed pixels of its outline, widened by a pad.
@@ -752,7 +763,35 @@ def measure_plane(unit, scene, sensor, config, rng):
         pad = max(0.05, 0.03 * float(hi))
         return R.segment_depth_band(fr, window, float(lo) - pad, float(hi) + pad, seed=core)
 
-    roi = R.select_roi(frame, tmask, config.roi, depth_segmenter=seg)
+    return tmask, R.select_roi(frame, tmask, method, depth_segmenter=seg)
+
+
+def measure_plane(unit, scene, sensor, config, rng):
+    """E_d, E_d_vs_truth, E_f (with spread), F and the valid share of one board or wall shot. Under a
+    segmentation ROI a wall shot takes the ROI mask of the board shot at the same distance and angle
+    (``unit.roi_scene``), as the thesis did."""
+    from . import roi as R
+    from .iso import VDI_TRIM_FRACTION, flatness
+    from .measures import distance_error, flat_form_error
+
+    frame = sensor.capture(scene, seed=capture_seed(config.seed, unit.scene_name))
+    tmask, roi = _plane_roi(scene, unit.meta, frame, config.roi)
+    if unit.experiment == "wall" and config.roi != "truth":
+        if unit.roi_scene is not None:
+            # the thesis' wall ROI: the mask of the board shot at the same distance and angle, segmented the
+            # same way (its section 4.5); same capture seed as the board's own unit, so the same mask
+            bname, bref = unit.roi_scene
+            bscene = _load_unit_scene(Unit("board", unit.sensor, unit.preset, bname, bref, {}))
+            bmeta = _scene_meta_and_name(bref)[1]
+            bframe = sensor.capture(bscene, seed=capture_seed(config.seed, bname))
+            if bframe.depth_m.shape != frame.depth_m.shape:
+                raise ValueError(f"the board shot {bname} came out on a {bframe.depth_m.shape} grid, the wall on "
+                                 f"{frame.depth_m.shape}: its mask cannot be reused")
+            _, broi = _plane_roi(bscene, bmeta, bframe, config.roi)
+            roi = R.Roi(broi.mask.copy(), f"{broi.method} (board mask)",
+                        f"the ROI mask of the board shot {bname}, as the thesis reused it for the wall")
+        else:
+            roi = R.Roi(roi.mask, roi.method, "no board shot at this distance and angle: the wall segmented alone")
     base = _base_row(unit, roi.method, config.seed)
     sel = roi.mask & np.isfinite(frame.depth_m)
     pts = frame.points_m("camera", mask=roi.mask)
@@ -765,7 +804,7 @@ def measure_plane(unit, scene, sensor, config, rng):
         for m in ("E_d", "E_d_vs_truth", "E_f", "F"):
             rows.append(_row(base, m, None, "mm", n, "fewer than 3 valid points in the ROI"))
         return rows, figdata, {"roi_note": roi.note}
-    d = float(meta.get("distance_mm") or 0.0) / MM
+    d = float(unit.meta.get("distance_mm") or 0.0) / MM
     if d > 0:
         rows.append(_row(base, "E_d", distance_error(pts, d) * MM, "mm", n, roi.note))
     tz = frame.truth.depth_m[sel].astype(np.float64)
