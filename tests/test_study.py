@@ -512,6 +512,18 @@ def test_wall_takes_the_board_shots_mask_under_segmentation(tmp_path):
     wrow = [r for r in rows if r["metric"] == "E_f" and r["experiment"] == "wall"][0]
     assert wrow["roi"] == "depth (board mask)" and wrow["n_points"] == n_board
     assert values(rows, "E_d_vs_truth", experiment="wall")[0] == pytest.approx(0.0, abs=0.01)
+    # the wall read the mask its board unit saved; without that file it captures the board shot again and
+    # gets the same mask
+    parts = tmp_path / "with" / "parts"
+    board_npz = next(parts.glob("board__*.npz"))
+    assert np.load(board_npz)["roi_mask"].sum() == n_board
+    board_npz.unlink()
+    next(parts.glob("wall__*.json")).unlink()
+    assert run_thesis_study(tmp_path / "with", sensors=["ideal"], scenes=[wall, board_1m], config=cfg,
+                            progress=False) == 0
+    again = [r for r in read_results(tmp_path / "with" / "results.csv") if r["experiment"] == "wall"]
+    assert [(r["metric"], r["value"], r["n_points"]) for r in again] == \
+        [(r["metric"], r["value"], r["n_points"]) for r in rows if r["experiment"] == "wall"]
     # without a board at that distance the wall is segmented alone, and its window holds more than the board
     assert run_thesis_study(tmp_path / "alone", sensors=["ideal"], scenes=[wall], config=cfg, progress=False) == 0
     alone = [r for r in read_results(tmp_path / "alone" / "results.csv")

@@ -766,6 +766,29 @@ def _plane_roi(scene, meta, frame, method):
     return tmask, R.select_roi(frame, tmask, method, depth_segmenter=seg)
 
 
+# the study run_unit is working for: lets a wall unit read the ROI mask its board unit saved (same sensor,
+# preset, seed and code: the same mask a fresh capture gives, without the capture)
+_RUN_CONTEXT: dict = {}
+
+
+def _saved_board_mask(unit: Unit):
+    """``(mask, method)`` the board unit of ``unit.roi_scene`` saved in this study's parts, if that part is
+    current (its fingerprint under this study's configuration); else None."""
+    parts_dir, config = _RUN_CONTEXT.get("parts_dir"), _RUN_CONTEXT.get("config")
+    if parts_dir is None or config is None or unit.roi_scene is None:
+        return None
+    bname, bref = unit.roi_scene
+    bunit = Unit("board", unit.sensor, unit.preset, bname, bref, _scene_meta_and_name(bref)[1], False, unit.repeat)
+    part = _read_part(Path(parts_dir), bunit.key)
+    if not part or part.get("status") != "ok" or part.get("fingerprint") != _fingerprint(bunit, config):
+        return None
+    try:
+        with np.load(Path(parts_dir) / f"{bunit.key}.npz") as z:
+            return np.asarray(z["roi_mask"], bool), str(z["roi_method"])
+    except (OSError, KeyError, ValueError):
+        return None
+
+
 def measure_plane(unit, scene, sensor, config, rng):
     """E_d, E_d_vs_truth, E_f (with spread), F and the valid share of one board or wall shot. Under a
     segmentation ROI a wall shot takes the ROI mask of the board shot at the same distance and angle
@@ -781,14 +804,17 @@ def measure_plane(unit, scene, sensor, config, rng):
             # the thesis' wall ROI: the mask of the board shot at the same distance and angle, segmented the
             # same way (its section 4.5); same capture seed as the board's own unit, so the same mask
             bname, bref = unit.roi_scene
-            bscene = _load_unit_scene(Unit("board", unit.sensor, unit.preset, bname, bref, {}))
-            bmeta = _scene_meta_and_name(bref)[1]
-            bframe = sensor.capture(bscene, seed=capture_seed(config.seed, bname))
-            if bframe.depth_m.shape != frame.depth_m.shape:
-                raise ValueError(f"the board shot {bname} came out on a {bframe.depth_m.shape} grid, the wall on "
-                                 f"{frame.depth_m.shape}: its mask cannot be reused")
-            _, broi = _plane_roi(bscene, bmeta, bframe, config.roi)
-            roi = R.Roi(broi.mask.copy(), f"{broi.method} (board mask)",
+            saved = _saved_board_mask(unit)
+            if saved is None:
+                bscene = _load_unit_scene(Unit("board", unit.sensor, unit.preset, bname, bref, {}))
+                bmeta = _scene_meta_and_name(bref)[1]
+                bframe = sensor.capture(bscene, seed=capture_seed(config.seed, bname))
+                _, broi = _plane_roi(bscene, bmeta, bframe, config.roi)
+                saved = (np.asarray(broi.mask, bool), broi.method)
+            if saved[0].shape != frame.depth_m.shape:
+                raise ValueError(f"the board shot {bname}'s ROI mask is {saved[0].shape}, the wall's grid "
+                                 f"{frame.depth_m.shape}: the mask cannot be reused")
+            roi = R.Roi(saved[0].copy(), f"{saved[1]} (board mask)",
                         f"the ROI mask of the board shot {bname}, as the thesis reused it for the wall")
         else:
             roi = R.Roi(roi.mask, roi.method, "no board shot at this distance and angle: the wall segmented alone")
@@ -799,7 +825,10 @@ def measure_plane(unit, scene, sensor, config, rng):
     n_truth = int(np.count_nonzero(tmask))
     rows = [_row(base, "valid_share", n / n_truth if n_truth else None, "1", n,
                  f"valid points over the {n_truth} truth pixels of the ROI")]
-    figdata = {}
+    # a board shot under a segmentation ROI keeps its mask for the wall shot at its distance and angle
+    keep = ({"roi_mask": np.asarray(roi.mask, bool), "roi_method": np.array(roi.method)}
+            if unit.experiment == "board" and config.roi != "truth" else {})
+    figdata = dict(keep)
     if n < 3:
         for m in ("E_d", "E_d_vs_truth", "E_f", "F"):
             rows.append(_row(base, m, None, "mm", n, "fewer than 3 valid points in the ROI"))
@@ -839,7 +868,8 @@ def measure_plane(unit, scene, sensor, config, rng):
     side = _subsample(pts, 4000, rng)
     tpts = _truth_points(frame, tmask)
     tside = _subsample(tpts, 2000, rng) if tpts.shape[0] else np.empty((0, 3))
-    figdata = {"side_xz": side[:, [0, 2]].astype(np.float32), "truth_xz": tside[:, [0, 2]].astype(np.float32)}
+    figdata = {"side_xz": side[:, [0, 2]].astype(np.float32), "truth_xz": tside[:, [0, 2]].astype(np.float32),
+               **keep}
     return rows, figdata, {"roi_note": roi.note}
 
 
@@ -1181,7 +1211,11 @@ def run_unit(unit: Unit, config: StudyConfig, parts_dir) -> dict:
         if sensor is not None:
             ucfg = _unit_config(unit, config)
             rng = _rng(unit, ucfg)
-            rows, figdata, details = MEASURES[unit.experiment](unit, scene, sensor, ucfg, rng)
+            _RUN_CONTEXT.update(parts_dir=parts_dir, config=config)
+            try:
+                rows, figdata, details = MEASURES[unit.experiment](unit, scene, sensor, ucfg, rng)
+            finally:
+                _RUN_CONTEXT.clear()
             part["rows"] = rows
             part["details"] = details
     except Exception as e:  # noqa: BLE001 - recorded, rerun on resume
@@ -1284,7 +1318,8 @@ def _unit_groups(units) -> list[list]:
         if u.experiment == "pedal":
             k = k + (u.reduced_pedal,)
         groups.setdefault(k, []).append(u)
-    return sorted(groups.values(), key=lambda g: -sum(u.cost for u in g))
+    # wall shots that take a board shot's ROI mask go last, so the board parts are there to read
+    return sorted(groups.values(), key=lambda g: (any(u.roi_scene is not None for u in g), -sum(u.cost for u in g)))
 
 
 def _read_part(parts_dir: Path, key: str) -> dict | None:
@@ -1529,7 +1564,7 @@ def run_thesis_study(out, quick: bool = False, sensors=None, jobs: int = 1, *, s
             reused += 1
             continue
         todo.append(u)
-    todo.sort(key=lambda u: -u.cost)
+    todo.sort(key=lambda u: (u.roi_scene is not None, -u.cost))
     if progress:
         print(f"thesis study: {len(units)} units ({reused} already done, {len(todo)} to run) for sensors "
               f"{', '.join(sensors)}; {sum(found.values())} scenes; jobs={jobs}; out={out}", file=sys.stderr)
