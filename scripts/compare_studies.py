@@ -31,22 +31,24 @@ def main(argv=None) -> int:
     metrics = {m for m in a.metrics.split(",") if m} or None
     try:
         cmp = compare_studies(a.base, a.other, metrics, a.rel, a.abs_tol)
-    except ValueError as e:
+        page = write_comparison(cmp, a.out, most=max(a.most, 200)) if a.out is not None else None
+    except (ValueError, OSError) as e:
         raise SystemExit(f"compare_studies: {e}")
     print(f"findings that changed status ({len(cmp.changed)}):")
     for f in cmp.changed:
         print(f"  {f['id']:4s} {f['status_base'] or '-'} -> {f['status_other'] or '-'}")
-    print(f"values that moved (|change| > {a.abs_tol:g} and > {100 * a.rel:g} %): {len(cmp.values)}, largest first")
+    print(f"values that moved (|change| > {a.abs_tol:g} and > {100 * a.rel:g} %): {len(cmp.values)}, largest first; "
+          f"{len(cmp.appeared)} in one run only (listed after them)")
 
     def fmt(v):
         return "missing" if v is None else f"{v:.4g}"
 
-    for v in cmp.values[: a.most]:
+    for v in (cmp.values + cmp.appeared)[: a.most]:
         cfg = ", ".join(f"{n}={v[n]}" for n in KEY[3:-1] if v[n] not in ("", None))
         print(f"  {v['experiment']:7s} {v['sensor']}/{v['preset'] or '-'} {v['metric']:16s} {fmt(v['base'])} -> "
               f"{fmt(v['other'])}  ({cfg})")
-    if a.out is not None:
-        print("wrote", write_comparison(cmp, a.out, most=max(a.most, 200)))
+    if page is not None:
+        print("wrote", page)
     return 0
 
 

@@ -15,6 +15,7 @@ depth error map.
 """
 from __future__ import annotations
 
+import json
 import sys
 
 import cv2
@@ -47,8 +48,11 @@ def main(argv):
         if a == "--old-room":
             studies._room = _old_room
         elif a == "--set":
-            k, v = next(it).split("=")
-            params[k] = float(v) if "." in v or "e" in v else int(v)
+            k, v = next(it).split("=", 1)
+            try:  # VALUE as JSON, like the command line's --param (true, 15, 0.5, "pulsed")
+                params[k] = json.loads(v)
+            except json.JSONDecodeError:
+                params[k] = v
         elif a == "--no-direct":
             presets = (None,)
         elif a == "--png":

@@ -197,7 +197,7 @@ def cmd_compare(a) -> int:
     try:
         cmp = compare_studies(a.base, a.other, metrics=metrics, rel=a.rel, abs_tol=a.abs_tol)
         path = write_comparison(cmp, a.out, labels=labels, most=a.most)
-    except ValueError as e:
+    except (ValueError, OSError) as e:
         raise UsageError(str(e)) from None
     ca, cb = cmp.counts("base"), cmp.counts("other")
     fmt = lambda c: " / ".join(str(c.get(s, 0)) for s in STATUS_ORDER[:3])  # noqa: E731
@@ -205,7 +205,7 @@ def cmd_compare(a) -> int:
     print(f"findings that changed status ({len(cmp.changed)}):")
     for f in cmp.changed:
         print(f"  {f['id']:4s} {f['status_base'] or '-'} -> {f['status_other'] or '-'}")
-    print(f"values that moved: {len(cmp.values)} of {cmp.n_values}")
+    print(f"values that moved: {len(cmp.values)} of {cmp.n_values}; in one run only: {len(cmp.appeared)}")
     print(f"wrote {path}")
     return 0
 

@@ -39,6 +39,10 @@ def test_parameter_of_the_wrong_type_is_refused_by_every_sensor():
         if floats:
             ss.make_sensor(name, **{floats[0]: 1})
     assert checked > 50
+    # None where the annotation allows it (``fx: float | None``: intrinsics from the field of view)
+    assert ss.make_sensor("pepper_xtion", fx=None, fy=None, cx=None, cy=None).params.fx is None
+    with pytest.raises(ValueError, match="spp=None"):
+        ss.make_sensor("d415", spp=None)
 
 
 def test_ideal_measurement_equals_truth(ideal_frame):

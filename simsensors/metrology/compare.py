@@ -10,7 +10,8 @@ with ``--param`` against the default study, or the same study before and after a
   with its status and evidence in both runs, and the values that moved most;
 - ``comparison_findings.csv``: one row per finding (``id, claim, criterion, status_base, status_other,
   changed, evidence_base, evidence_other``);
-- ``comparison_values.csv``: every value that moved (see :func:`compare_studies` for the rule).
+- ``comparison_values.csv``: every value that moved, then those in one run only (empty ``base`` or
+  ``other``); see :func:`compare_studies` for the rule.
 
 Each file is written to a temporary name first and renamed, so an interrupted run leaves no half file.
 """
@@ -42,9 +43,10 @@ _CSS_CLASS = {"reproduced": "reproduced", "partly reproduced": "partly", "not re
 @dataclass
 class StudyComparison:
     """What :func:`compare_studies` found. ``findings`` holds every finding of either study (dicts with the
-    columns of ``comparison_findings.csv``); ``values`` the moved values, largest relative change first, as
-    dicts with the :data:`KEY` columns plus ``base``, ``other``, ``change``, ``rel_change`` (``inf`` where a
-    value appeared or disappeared)."""
+    columns of ``comparison_findings.csv``); ``values`` the values present in both that moved, as dicts with
+    the :data:`KEY` columns plus ``base``, ``other``, ``change``, ``rel_change`` (change over the base; None
+    for a base of 0) and ``score`` (``|change| / max(|base|, abs_tol)``, the ranking, largest first);
+    ``appeared`` the values present in one study only (``base`` or ``other`` None)."""
 
     base: Path
     other: Path
@@ -52,6 +54,7 @@ class StudyComparison:
     other_run: dict
     findings: list = field(default_factory=list)
     values: list = field(default_factory=list)
+    appeared: list = field(default_factory=list)
     n_values: int = 0
     rel: float = 0.05
     abs_tol: float = 0.1
@@ -93,6 +96,14 @@ def _read_csv(d: Path, name: str) -> list:
                          f"`simsensors study thesis --report-only --out {d}`)")
     with open(p, newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
+    return rows
+
+
+def _checked(d: Path, rows: list, name: str, columns) -> list:
+    if rows:
+        missing = [c for c in columns if c not in rows[0]]
+        if missing:
+            raise ValueError(f"{d / name} has no column(s) {', '.join(missing)}: not a thesis study's {name}")
     return rows
 
 
@@ -156,9 +167,9 @@ def compare_studies(base, other, metrics=None, rel: float = 0.05, abs_tol: float
     if not (rel >= 0 and abs_tol >= 0):
         raise ValueError(f"tolerances must be >= 0 (rel={rel}, abs={abs_tol})")
     metrics = set(metrics) if metrics else None
-    fa = {r["id"]: r for r in _read_csv(base, "findings.csv")}
-    fb = {r["id"]: r for r in _read_csv(other, "findings.csv")}
-    ra, rb = _read_csv(base, "results.csv"), _read_csv(other, "results.csv")
+    fa, fb = ({r["id"]: r for r in _checked(d, _read_csv(d, "findings.csv"), "findings.csv", ("id", "status"))}
+              for d in (base, other))
+    ra, rb = (_checked(d, _read_csv(d, "results.csv"), "results.csv", ("metric", "value")) for d in (base, other))
     cmp = StudyComparison(base=base, other=other, base_run=_read_run(base), other_run=_read_run(other),
                           rel=rel, abs_tol=abs_tol)
     for i in sorted(set(fa) | set(fb), key=_key_order):
@@ -170,21 +181,31 @@ def compare_studies(base, other, metrics=None, rel: float = 0.05, abs_tol: float
             "changed": a.get("status", "") != b.get("status", ""),
             "evidence_base": a.get("evidence", ""), "evidence_other": b.get("evidence", ""),
         })
+    if metrics:
+        known = {r.get("metric", "") for r in ra} | {r.get("metric", "") for r in rb}
+        unknown = sorted(metrics - known)
+        if unknown:
+            raise ValueError(f"metric(s) {', '.join(unknown)} appear in neither results.csv; known: "
+                             f"{', '.join(sorted(m for m in known if m and m not in TIMING))}")
     va, vb = _index(ra, metrics), _index(rb, metrics)
-    cmp.n_values = len(set(va) | set(vb))
-    for k in set(va) | set(vb):
+    keys = [k for k in set(va) | set(vb) if va.get(k) is not None or vb.get(k) is not None]
+    cmp.n_values = len(keys)
+    for k in keys:
         a, b = va.get(k), vb.get(k)
-        if a is None and b is None:
-            continue
         if a is None or b is None:
-            change, r = None, math.inf
-        else:
-            change = b - a
-            r = abs(change) / abs(a) if a else (math.inf if change else 0.0)
-            if not (abs(change) > abs_tol and r > rel):
-                continue
-        cmp.values.append({**dict(zip(KEY, k)), "base": a, "other": b, "change": change, "rel_change": r})
-    cmp.values.sort(key=lambda v: (-v["rel_change"], tuple(str(v[c]) for c in KEY)))
+            cmp.appeared.append({**dict(zip(KEY, k)), "base": a, "other": b, "change": None, "rel_change": None,
+                                 "score": None})
+            continue
+        change = b - a
+        r = abs(change) / abs(a) if a else None
+        if not (abs(change) > abs_tol and (r is None or r > rel)):
+            continue
+        # ranked by the change over max(|base|, abs_tol): a move away from zero counts by its size
+        score = abs(change) / max(abs(a), abs_tol) if abs_tol > 0 or a else math.inf
+        cmp.values.append({**dict(zip(KEY, k)), "base": a, "other": b, "change": change, "rel_change": r,
+                           "score": score})
+    cmp.values.sort(key=lambda v: (-v["score"], tuple(str(v[c]) for c in KEY)))
+    cmp.appeared.sort(key=lambda v: tuple(str(v[c]) for c in KEY))
     return cmp
 
 
@@ -262,7 +283,7 @@ def _html(cmp: StudyComparison, labels, most: int) -> str:
                    "</tr>")
     out.append("</table>")
     by = {}
-    for v in cmp.values:
+    for v in cmp.values + cmp.appeared:
         by[(v["experiment"], v["sensor"])] = by.get((v["experiment"], v["sensor"]), 0) + 1
     if by:
         out.append("<h2>Where values moved</h2><table><tr><th>experiment</th><th>sensor</th><th>moved values</th></tr>")
@@ -271,17 +292,28 @@ def _html(cmp: StudyComparison, labels, most: int) -> str:
         out.append("</table>")
     shown = cmp.values[:most]
     out.append(f"<h2>Values that moved</h2><p>{len(cmp.values)} of {cmp.n_values} compared values moved by more "
-               f"than {cmp.abs_tol:g} (in their unit) and more than {100 * cmp.rel:g} % of the base value, or exist "
-               f"in one run only; the {len(shown)} with the largest relative change are listed "
-               "(all in <code>comparison_values.csv</code>). Run times are not compared.</p>")
-    if shown:
-        cols = [c for c in KEY if any(v[c] not in ("", None) for v in shown)]
+               f"than {cmp.abs_tol:g} (in their unit) and more than {100 * cmp.rel:g} % of the base value; the "
+               f"{len(shown)} that moved most (change over max(|base|, {cmp.abs_tol:g})) are listed, all in "
+               f"<code>comparison_values.csv</code>. {len(cmp.appeared)} values exist in one run only (listed "
+               "below). Run times are not compared.</p>")
+
+    def table(items, with_change=True):
+        if not items:
+            return
+        cols = [c for c in KEY if any(v[c] not in ("", None) for v in items)]
         out.append("<table><tr>" + "".join(f"<th>{_e(c)}</th>" for c in cols)
-                   + f"<th>{_e(la)}</th><th>{_e(lb)}</th><th>change</th></tr>")
-        for v in shown:
+                   + f"<th>{_e(la)}</th><th>{_e(lb)}</th>" + ("<th>change</th>" if with_change else "") + "</tr>")
+        for v in items:
             out.append("<tr>" + "".join(f"<td>{_e(v[c])}</td>" for c in cols)
-                       + f"<td>{_fmt(v['base'])}</td><td>{_fmt(v['other'])}</td><td>{_fmt(v['change'])}</td></tr>")
+                       + f"<td>{_fmt(v['base'])}</td><td>{_fmt(v['other'])}</td>"
+                       + (f"<td>{_fmt(v['change'])}</td>" if with_change else "") + "</tr>")
         out.append("</table>")
+
+    table(shown)
+    if cmp.appeared:
+        out.append(f"<h2>Values in one run only</h2><p>{len(cmp.appeared)} values (a fit that failed in one run, a "
+                   f"configuration only one run has); the first {min(most, len(cmp.appeared))} are listed.</p>")
+        table(cmp.appeared[:most], with_change=False)
     out.append("</body></html>")
     return "\n".join(out)
 
@@ -307,8 +339,9 @@ def write_comparison(cmp: StudyComparison, out, labels=None, most: int = 200) ->
         raise ValueError(f"labels must name two runs, got {labels!r}")
     fcols = ("id", "claim", "criterion", "status_base", "status_other", "changed", "evidence_base", "evidence_other")
     findings_csv = _csv_text(fcols, ([f[c] for c in fcols] for f in cmp.findings))
-    vcols = (*KEY, "base", "other", "change", "rel_change")
-    values_csv = _csv_text(vcols, ([("" if v[c] is None else v[c]) for c in vcols] for v in cmp.values))
+    vcols = (*KEY, "base", "other", "change", "rel_change", "score")
+    values_csv = _csv_text(vcols, ([("" if v[c] is None else v[c]) for c in vcols]
+                                   for v in cmp.values + cmp.appeared))
     page = _html(cmp, labels, most)
     out.mkdir(parents=True, exist_ok=True)
     _atomic_write(out / "comparison_findings.csv", findings_csv)

@@ -778,7 +778,7 @@ def _saved_board_mask(unit: Unit):
     if parts_dir is None or config is None or unit.roi_scene is None:
         return None
     bname, bref = unit.roi_scene
-    bunit = Unit("board", unit.sensor, unit.preset, bname, bref, _scene_meta_and_name(bref)[1], False, unit.repeat)
+    bunit = Unit("board", unit.sensor, unit.preset, bname, bref, {}, False, unit.repeat)  # key, fingerprint
     part = _read_part(Path(parts_dir), bunit.key)
     if not part or part.get("status") != "ok" or part.get("fingerprint") != _fingerprint(bunit, config):
         return None
@@ -798,16 +798,21 @@ def measure_plane(unit, scene, sensor, config, rng):
     from .measures import distance_error, flat_form_error
 
     frame = sensor.capture(scene, seed=capture_seed(config.seed, unit.scene_name))
-    tmask, roi = _plane_roi(scene, unit.meta, frame, config.roi)
+    board_mask = unit.experiment == "wall" and config.roi != "truth" and unit.roi_scene is not None
+    tmask, roi = _plane_roi(scene, unit.meta, frame, "truth" if board_mask else config.roi)
     if unit.experiment == "wall" and config.roi != "truth":
-        if unit.roi_scene is not None:
+        if board_mask:
             # the thesis' wall ROI: the mask of the board shot at the same distance and angle, segmented the
             # same way (its section 4.5); same capture seed as the board's own unit, so the same mask
             bname, bref = unit.roi_scene
             saved = _saved_board_mask(unit)
             if saved is None:
-                bscene = _load_unit_scene(Unit("board", unit.sensor, unit.preset, bname, bref, {}))
-                bmeta = _scene_meta_and_name(bref)[1]
+                try:
+                    bscene = _load_unit_scene(Unit("board", unit.sensor, unit.preset, bname, bref, {}))
+                    bmeta = _scene_meta_and_name(bref)[1]
+                except Exception as e:  # noqa: BLE001 - name the lookup the wall's ROI depends on
+                    raise ValueError(f"the board shot {bname!r} that gives this wall shot its ROI mask does not "
+                                     f"load: {type(e).__name__}: {e}") from e
                 bframe = sensor.capture(bscene, seed=capture_seed(config.seed, bname))
                 _, broi = _plane_roi(bscene, bmeta, bframe, config.roi)
                 saved = (np.asarray(broi.mask, bool), broi.method)

@@ -24,6 +24,19 @@ def seed_sequence(seed: int, *keys) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(ints))
 
 
+def _allows_none(Params, f) -> bool:
+    """Whether the annotation of field ``f`` admits None (``X | None``, ``Optional[X]``)."""
+    import typing
+
+    try:
+        hint = typing.get_type_hints(Params).get(f.name, f.type)
+    except Exception:  # noqa: BLE001 - an unresolvable annotation: read its text
+        hint = f.type
+    if isinstance(hint, str):
+        return "None" in hint or "Optional" in hint
+    return type(None) in typing.get_args(hint) or hint is type(None)
+
+
 def _check_param_types(sensor: str, Params, params: dict) -> None:
     """Refuse a user override whose type cannot be the field's: the field's default decides (a bool field
     takes only a bool, an int field an integer, a float field a number, a str field a string). Without it,
@@ -33,6 +46,8 @@ def _check_param_types(sensor: str, Params, params: dict) -> None:
         if f.name not in params or f.default is dataclasses.MISSING:
             continue
         v, d = params[f.name], f.default
+        if v is None and _allows_none(Params, f):
+            continue  # e.g. ``fx: float | None``: None falls back to the field of view
         if isinstance(d, bool):
             ok = isinstance(v, (bool, np.bool_))
             want = "true or false"

@@ -60,16 +60,34 @@ def test_changed_findings_and_moved_values(two_studies):
     moved = {(v["experiment"], v["metric"], v["distance_mm"]): v for v in cmp.values}
     # 1.0 -> 1.04 is under the 0.1 mm floor, 5.0 -> 5.05 too; the mean of two rows (5.0) equals the other's 5.0;
     # run times are never compared
-    assert set(moved) == {("board", "E_f", "1000"), ("cuboid", "E_p", "500"), ("pedal", "E_m", "500")}
+    assert set(moved) == {("board", "E_f", "1000")}
     v = moved[("board", "E_f", "1000")]
     assert v["base"] == 2.0 and v["other"] == 3.0 and v["change"] == pytest.approx(1.0)
-    assert v["rel_change"] == pytest.approx(0.5)
-    assert moved[("cuboid", "E_p", "500")]["other"] is None  # gone from the other study
-    assert moved[("pedal", "E_m", "500")]["base"] is None    # new in the other study
+    assert v["rel_change"] == pytest.approx(0.5) and v["score"] == pytest.approx(0.5)
+    one = {(v["experiment"], v["metric"]): v for v in cmp.appeared}   # in one study only
+    assert set(one) == {("cuboid", "E_p"), ("pedal", "E_m")}
+    assert one[("cuboid", "E_p")]["other"] is None and one[("pedal", "E_m")]["base"] is None
+    assert cmp.n_values == 6
     # a tighter tolerance lists the small moves too; a metric filter keeps only that metric
     tight = compare_studies(a, b, rel=0.001, abs_tol=0.001)
     assert ("board", "E_d", "500") in {(v["experiment"], v["metric"], v["distance_mm"]) for v in tight.values}
-    assert {v["metric"] for v in compare_studies(a, b, metrics=["E_p"]).values} == {"E_p"}
+    assert {v["metric"] for v in compare_studies(a, b, metrics=["E_p"]).appeared} == {"E_p"}
+    with pytest.raises(ValueError, match="E_F appear in neither"):   # a mistyped metric is not "no change"
+        compare_studies(a, b, metrics=["E_F"])
+
+
+def test_moves_are_ranked_by_size_not_by_a_zero_base(tmp_path):
+    """A count moving 0 -> 1 has no relative change; it ranks by the change over max(|base|, abs) and does
+    not crowd out a large move of a large value."""
+    a = _study(tmp_path / "a", [], [_row("fit_failures", 0.0), _row("E_f", 100.0, 1000), _row("E_f", 10.0, 2000)],
+               "truth")
+    b = _study(tmp_path / "b", [], [_row("fit_failures", 1.0), _row("E_f", 300.0, 1000), _row("E_f", 11.0, 2000)],
+               "truth")
+    cmp = compare_studies(a, b)
+    assert [(v["metric"], v["distance_mm"]) for v in cmp.values] == [
+        ("fit_failures", "500"), ("E_f", "1000"), ("E_f", "2000")]
+    assert [v["score"] for v in cmp.values] == pytest.approx([10.0, 2.0, 0.1])
+    assert cmp.values[0]["rel_change"] is None
 
 
 def test_written_report_names_both_runs(two_studies, tmp_path):
@@ -83,7 +101,8 @@ def test_written_report_names_both_runs(two_studies, tmp_path):
         rows = {r["id"]: r for r in csv.DictReader(fh)}
     assert rows["2a"]["changed"] == "True" and rows["1a"]["changed"] == "False"
     with open(out / "comparison_values.csv", newline="") as fh:
-        assert len(list(csv.DictReader(fh))) == 3
+        vals = list(csv.DictReader(fh))
+    assert len(vals) == 3 and [v["metric"] for v in vals][0] == "E_f"   # moved first, then one-run-only
     assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
 
 
@@ -108,4 +127,8 @@ def test_cli_compare_and_its_errors(two_studies, tmp_path, capsys):
     assert "--labels" in capsys.readouterr().err
     assert main(["compare", str(a), str(b), "--out", str(bad_out), "--rel", "-1"]) == 2
     assert "tolerances" in capsys.readouterr().err
+    not_a_dir = tmp_path / "file"
+    not_a_dir.write_text("x")
+    assert main(["compare", str(a), str(b), "--out", str(not_a_dir)]) == 2
+    assert "not a directory" in capsys.readouterr().err
     assert not bad_out.exists()
