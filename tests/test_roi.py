@@ -90,6 +90,30 @@ def test_above_support_separates_an_object_from_its_table():
     assert m.sum() == 400 and (inst[m] == 2).all()
 
 
+def test_intensity_floor_drops_the_background_and_mostly_background_mixed_pixels():
+    """A ToF amplitude image: a board (amplitude 1000, falling to 800 across it), a background 4x dimmer and
+    an outline of mixed pixels; the floor is half the board's dimmest (5th percentile) level."""
+    img = np.full((40, 60), 250.0)
+    board = np.zeros(img.shape, bool)
+    board[10:30, 15:45] = True
+    img[board] = np.linspace(1000.0, 800.0, 30)[None, :].repeat(20, 0).ravel()
+    mixed_mostly_board, mixed_mostly_bg = (slice(10, 30), 14), (slice(10, 30), 45)
+    img[mixed_mostly_board] = 0.7 * 1000 + 0.3 * 250   # 775: kept
+    img[mixed_mostly_bg] = 0.2 * 800 + 0.8 * 250       # 360: below 0.5 x ~810
+    window = np.ones(img.shape, bool)
+    core = board.copy()
+    m = R.segment_intensity_floor(img, window, core)
+    assert m[board].all() and m[mixed_mostly_board].all()
+    assert not m[mixed_mostly_bg].any() and not m[0:5].any()
+    # a window keeps only its own pixels; no reference keeps the window; bad input is named
+    assert not R.segment_intensity_floor(img, board, core)[~board].any()
+    assert R.segment_intensity_floor(img, window, np.zeros_like(board)).all()
+    with pytest.raises(ValueError, match="share"):
+        R.segment_intensity_floor(img, window, core, share=0.0)
+    with pytest.raises(ValueError, match="differ in shape"):
+        R.segment_intensity_floor(img[:, :10], window, core)
+
+
 def test_colour_segmentation_calibrated_on_reference_pixels():
     depth, inst = square_scene()
     rgb = np.full((60, 80, 3), 0.25, np.float32)        # grey wall

@@ -37,6 +37,7 @@ __all__ = [
     "grow_mask",
     "ring_mask",
     "largest_component",
+    "segment_intensity_floor",
     "components_touching",
     "segment_depth_band",
     "segment_above_support",
@@ -228,6 +229,42 @@ def segment_depth_band(
     if seed is not None:
         m = components_touching(m, seed)
     return m
+
+
+def segment_intensity_floor(
+    image: np.ndarray,
+    window: np.ndarray,
+    reference: np.ndarray,
+    *,
+    share: float = 0.5,
+    percentile: float = 5.0,
+) -> np.ndarray:
+    """Intensity thresholding of an active camera's amplitude image (a ToF's ``images["intensity"]``).
+
+    Keeps the pixels of ``window`` whose intensity is at least ``share`` of the ``percentile`` of the
+    ``reference`` pixels' intensity (the dimmest part of the artefact's interior): with the default 0.5 a
+    kept pixel returns at least half the light of the artefact's dimmest part, so the dimmer background
+    and the mixed pixels on the artefact's outline that see mostly background drop out. An empty
+    reference keeps the whole window.
+
+    Returns
+    -------
+    (H, W) bool
+    """
+    img = np.asarray(image, dtype=np.float64)
+    window = np.asarray(window, dtype=bool)
+    reference = np.asarray(reference, dtype=bool)
+    if not (img.shape == window.shape == reference.shape):
+        raise ValueError(f"intensity image {img.shape}, window {window.shape} and reference {reference.shape} "
+                         "differ in shape")
+    ref = reference & np.isfinite(img)
+    if not (0.0 < share <= 1.0):
+        raise ValueError(f"share must be in (0, 1], got {share}")
+    if not ref.any():
+        return window.copy()
+    floor = float(share) * float(np.percentile(img[ref], percentile))
+    with np.errstate(invalid="ignore"):
+        return window & (img >= floor)
 
 
 def segment_above_support(

@@ -734,6 +734,12 @@ def _plane_target(scene):
 # pixels), padded by max(50 mm, 3 % of the depth). Choices of this project, not the thesis' (it gives none).
 PLANE_SEGMENT_EROSION_PX = 3
 PLANE_SEGMENT_PERCENTILES = (1.0, 99.0)
+# the thesis segmented the ToF's board "by depth and intensity" (its 4.5): under "segment" a camera with an
+# amplitude image and no colour image also keeps only pixels returning at least this share of the light of
+# the dimmest part (this percentile) of the artefact's interior (roi.segment_intensity_floor). Choices of
+# this project: half, i.e. a mixed outline pixel that sees more background than board drops out.
+PLANE_SEGMENT_INTENSITY_SHARE = 0.5
+PLANE_SEGMENT_INTENSITY_PERCENTILE = 5.0
 
 
 def _plane_roi(scene, meta, frame, method):
@@ -761,7 +767,13 @@ def _plane_roi(scene, meta, frame, method):
             return np.zeros_like(tmask)
         lo, hi = np.percentile(fr.depth_m[core], PLANE_SEGMENT_PERCENTILES)
         pad = max(0.05, 0.03 * float(hi))
-        return R.segment_depth_band(fr, window, float(lo) - pad, float(hi) + pad, seed=core)
+        band = R.segment_depth_band(fr, window, float(lo) - pad, float(hi) + pad, seed=core)
+        inten = (fr.images or {}).get("intensity")
+        if method == "segment" and inten is not None and np.shape(inten) == band.shape:
+            band = R.components_touching(
+                R.segment_intensity_floor(inten, band, core, share=PLANE_SEGMENT_INTENSITY_SHARE,
+                                          percentile=PLANE_SEGMENT_INTENSITY_PERCENTILE), core)
+        return band
 
     return tmask, R.select_roi(frame, tmask, method, depth_segmenter=seg)
 
