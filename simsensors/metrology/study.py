@@ -27,7 +27,9 @@ ROIs (:mod:`simsensors.metrology.roi`, ``StudyConfig.roi``): ``"truth"`` (defaul
 pixels from the truth instance masks (a board or wall: its front face, cut to the board-sized ROI of the
 scene meta; the pedal: its pixels more than ``PEDAL_MIN_HEIGHT_M`` above the test bed, i.e. with the
 background segmented out as the thesis did); ``"segment"`` thresholds colour where the sensor delivers a
-colour image on its depth grid and depth otherwise, as the thesis did per camera.
+colour image on its depth grid and depth otherwise (for a board, depth and intensity where the sensor has an
+amplitude image: the ToF), as the thesis did per camera; under segmentation a wall shot takes the ROI mask
+of the board shot at the same distance and angle (the thesis' section 4.5).
 
 Measures per experiment (REFERENCE section 3; functions of :mod:`simsensors.metrology`):
 
