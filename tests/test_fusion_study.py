@@ -153,8 +153,7 @@ def test_real_quick_pepper_study(tmp_path):
     from simsensors.cli import main
 
     missing = missing_requirements(StudyConfig(), Provider(), (1.0, 2.0, 3.5))
-    if missing:
-        pytest.skip("; ".join(missing))
+    assert not missing, "; ".join(missing)   # the sensors and scenes ship with the package
     assert main(["study", "pepper", "--quick", "--out", str(tmp_path)]) == 0
     rows = read_csv(tmp_path / "results.csv")
     val = {(r["method"], r["metric"], r["distance_m"]): r["value"] for r in rows}

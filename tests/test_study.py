@@ -306,8 +306,7 @@ def test_unloadable_scenes_and_missing_experiments_are_reported(tmp_path):
 
 def test_quick_selection_of_the_built_in_scenes():
     found = discover_experiments(quick=True)
-    if not any(found.values()):
-        pytest.skip("no built-in thesis scenes in this checkout")
+    assert all(found.values()), f"built-in thesis scenes missing for: {[e for e, v in found.items() if not v]}"
     for exp, lst in found.items():
         for name, _, meta in lst:
             assert any(all(str(meta.get(k)) == str(v) or (isinstance(v, (int, float)) and float(meta.get(k)) == v)

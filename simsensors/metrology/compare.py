@@ -22,9 +22,10 @@ import html
 import io
 import json
 import math
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from .study import _atomic_write_text
 
 __all__ = ["KEY", "StudyComparison", "compare_studies", "write_comparison"]
 
@@ -209,16 +210,6 @@ def compare_studies(base, other, metrics=None, rel: float = 0.05, abs_tol: float
     return cmp
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
 def _csv_text(header, rows) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -344,7 +335,7 @@ def write_comparison(cmp: StudyComparison, out, labels=None, most: int = 200) ->
                                    for v in cmp.values + cmp.appeared))
     page = _html(cmp, labels, most)
     out.mkdir(parents=True, exist_ok=True)
-    _atomic_write(out / "comparison_findings.csv", findings_csv)
-    _atomic_write(out / "comparison_values.csv", values_csv)
-    _atomic_write(out / "comparison.html", page)
+    _atomic_write_text(out / "comparison_findings.csv", findings_csv)
+    _atomic_write_text(out / "comparison_values.csv", values_csv)
+    _atomic_write_text(out / "comparison.html", page)
     return out / "comparison.html"
