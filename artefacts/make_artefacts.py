@@ -4,7 +4,7 @@
 * ``sphere_holder_layout.json`` - the sphere holder's planar seat layout, solved by least squares over the
   ten centre-to-centre distances of the thesis (REFERENCE.md 1.1), with the residual of every pair.
 * ``pedal_reference.ply`` - the watertight reference mesh of the free-form pedal (metres, z up, origin at
-  the centre of its footprint), built with CSG from ``simsensors.artefacts.PedalParams()``.
+  the centre of its footprint), built with CSG from ``simsensors.scene.artefacts.PedalParams()``.
 
 Usage: ``python artefacts/make_artefacts.py [--check]``; ``--check`` compares instead of writing and exits
 non-zero on a difference.
@@ -21,7 +21,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-from simsensors.artefacts import (HOLDER_LAYOUT_FILE, PEDAL_MESH_FILE, build_pedal,  # noqa: E402
+from simsensors.scene.artefacts import (HOLDER_LAYOUT_FILE, PEDAL_MESH_FILE, build_pedal,  # noqa: E402
                                   solve_holder_layout)
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from .geometry import backproject, transform_points
-from .render.request import lazy_getattribute
+from ._lazy import lazy_getattribute
 from .scene.camera import Intrinsics
 
 __all__ = ["Invalid", "Truth", "Frame"]

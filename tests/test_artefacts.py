@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import simsensors as ss
-from simsensors import artefacts as A
+from simsensors.scene import artefacts as A
 from simsensors.metrology import fit_plane_lsq, fit_sphere_lsq
 
 PAIRS = [(i, j) for i in range(5) for j in range(i + 1, 5)]

@@ -610,7 +610,6 @@ def pixel_footprints(mi, scene, imager, stride: int = 4, truth=None) -> dict:
 def render(request: RenderRequest) -> dict:
     """Render every imager of ``request``; returns ``{imager.name: RenderedView}``."""
     mi = _variant.activate(request.variant)
-    from ..scene.objects import _ensure_builtin_kinds  # noqa: F401  (kinds registered for primitives)
     scalar = mi.variant().startswith("scalar")
     views = {}
     cache = {}

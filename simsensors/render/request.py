@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._lazy import lazy_getattribute, raw  # noqa: F401  (raw is part of this module's API)
 from ..scene.camera import Intrinsics
 
 __all__ = ["Imager", "ProjectorEmitter", "PointEmitter", "SpotEmitter", "RenderRequest", "RenderedView",
@@ -144,25 +145,6 @@ class RenderRequest:
             raise ValueError(f"imager names must be unique, got {names}")
         object.__setattr__(self, "imagers", tuple(self.imagers))
         object.__setattr__(self, "emitters", tuple(self.emitters))
-
-
-_LAZY_FIELDS = frozenset({"normals_cam"})
-
-
-def lazy_getattribute(self, name):
-    """``__getattribute__`` for dataclasses whose heavy optional fields (``normals_cam``) may hold a
-    zero-argument callable: it is evaluated on first access and the result kept. ``raw(obj, name)``
-    reads the field without evaluating it (to hand it on lazily)."""
-    v = object.__getattribute__(self, name)
-    if name in _LAZY_FIELDS and callable(v):
-        v = v()
-        object.__setattr__(self, name, v)
-    return v
-
-
-def raw(obj, name):
-    """A field's stored value without triggering lazy evaluation."""
-    return object.__getattribute__(obj, name)
 
 
 @dataclass(eq=False)

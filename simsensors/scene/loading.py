@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import studies
 from .errors import SceneError
 from .fields import Table
 from .objects import ParseContext, object_class, object_kinds
@@ -21,12 +22,6 @@ def scenes_dir() -> Path:
 
 def _generated() -> dict:
     """Built-in scenes generated from study definitions: name -> zero-arg callable giving a dict."""
-    try:
-        from . import studies
-    except ImportError as e:  # pragma: no cover - studies module absent
-        if "studies" not in str(e):
-            raise
-        return {}
     return studies.generated_scenes()
 
 

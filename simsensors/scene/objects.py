@@ -8,7 +8,7 @@ object knows three things:
 * ``truth`` - its exact geometry as a JSON-serialisable dict in the world frame;
 * ``corners_world()`` - a bounding box used to validate placement against the camera.
 
-Composite artefacts (``sphere_holder``, ``cutout_cuboid``, ``pedal``; see :mod:`simsensors.artefacts`)
+Composite artefacts (``sphere_holder``, ``cutout_cuboid``, ``pedal``; see :mod:`simsensors.scene.artefacts`)
 declare ``n_parts``; the :class:`~simsensors.scene.scene.Scene` gives each part its own instance id.
 """
 from __future__ import annotations
@@ -71,23 +71,11 @@ def register_kind(kind: str):
     return deco
 
 
-def _ensure_builtin_kinds() -> None:
-    # Composite artefacts live in simsensors.artefacts and register themselves on import.
-    import importlib
-    try:
-        importlib.import_module("simsensors.artefacts")
-    except ModuleNotFoundError as e:  # pragma: no cover - artefacts module not present
-        if e.name != "simsensors.artefacts":
-            raise
-
-
 def object_kinds() -> list[str]:
-    _ensure_builtin_kinds()
     return sorted(_KINDS)
 
 
 def object_class(kind: str) -> type:
-    _ensure_builtin_kinds()
     return _KINDS[kind]
 
 

@@ -30,6 +30,7 @@ import functools
 import numpy as np
 
 from ..geometry import look_at, rotation_xyz_deg
+from .artefacts import SphereHolder
 
 __all__ = ["STUDY", "generated_scenes", "scene_names", "room_lights", "table_lights"]
 
@@ -143,7 +144,6 @@ def _planar(size_m, d: float, angle_deg: float) -> dict:
 def spheres_scene(sphere_set: str, d_mm: int) -> dict:
     # REFERENCE 1.1: the sphere distances are "holder top to sensor", so the holder's highest point (the top
     # of its highest sphere) is at z = distance and its base, on the test bed, one holder height further.
-    from ..artefacts import SphereHolder
 
     d = d_mm / 1000.0
     base = d + SphereHolder(sphere_set=sphere_set).top_height_m

@@ -30,8 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .scene.materials import get_material, list_materials
-from .scene.objects import Primitive, SceneObject, _box_primitive, register_kind
+from .materials import get_material, list_materials
+from .objects import Primitive, SceneObject, _box_primitive, register_kind
 
 __all__ = ["FLIP", "HOLDER_HEIGHTS_MM", "HOLDER_DISTANCES_MM", "SPHERE_SETS", "solve_holder_layout",
            "holder_layout", "SphereHolder", "CutoutCuboid", "PedalParams", "PedalModel", "build_pedal",
@@ -47,7 +47,7 @@ PEDAL_MESH_FILE = "pedal_reference.ply"
 
 def artefacts_dir() -> Path:
     """The repository's ``artefacts/`` folder (reference meshes, solved layouts)."""
-    return Path(__file__).resolve().parents[1] / "artefacts"
+    return Path(__file__).resolve().parents[2] / "artefacts"
 
 
 def _plane(normal, point) -> dict:
@@ -135,7 +135,7 @@ def solve_holder_layout(heights_mm=HOLDER_HEIGHTS_MM, distances_mm=HOLDER_DISTAN
     r = np.array([p["residual_mm"] for p in pairs])
     return {
         "description": "Sphere holder seat layout solved by least squares over the 10 centre distances "
-                       "(simsensors.artefacts.solve_holder_layout; regenerate with artefacts/make_artefacts.py)",
+                       "(simsensors.scene.artefacts.solve_holder_layout; regenerate with artefacts/make_artefacts.py)",
         "source": "REFERENCE.md 1.1 (thesis table 3.1 and section 3.2.1)",
         "frame": "model frame of the holder: z up from the holder's bottom face (the test-bed plane), "
                  "S1 -> S5 along +x, origin at the centre of the seats' bounding box; millimetres",
