@@ -1,6 +1,12 @@
 #!/usr/bin/env python
 """Fit the Pepper 1.8a lens-cover displacement field against the published whiteboard results.
 
+What it backs
+-------------
+``simsensors/sensors/pepper_cover.py`` (the ``COVER`` dict that
+:func:`simsensors.sensors.structured_light.load_pepper_cover` reads for the ``pepper_xtion`` sensor) is this
+tool's output, installed with ``--install``; its ``PROVENANCE`` holds the simulated against published table.
+
 What is fitted
 --------------
 The cover in front of Pepper's Xtion is modelled as an optic that displaces the image the IR camera
@@ -11,17 +17,17 @@ component adds to the measured pattern shift, so the depth error is about ``-z^2
 
 Against what
 ------------
-REFERENCE.md section 4.1 (Bauer et al., IEEE Access 2019, tables 1-3 and section III.A): planarity RMSE
-(best plane, infinite inlier threshold, 60000 trials), RMSE to the true plane, density on the 640 x 480
-colour grid, for a whiteboard at 1.0 ... 3.5 m; mean / farthest point-to-plane error at 1 m and the
-farthest at 3 m (reported for information, weakly weighted: the paper's 20.4 mm mean at 1 m exceeds its
-own 12.4 mm RMSE at 1 m, so they come from different captures).
+Bauer et al. 2019, "Refining the fusion of Pepper robot and estimated depth maps", IEEE Access 7, tables 1-3
+and section III.A: planarity RMSE (best plane, infinite inlier threshold, 60000 trials), RMSE to the true
+plane, density on the 640 x 480 colour grid, for a whiteboard at 1.0 ... 3.5 m; mean / farthest
+point-to-plane error at 1 m and the farthest at 3 m (weakly weighted: the paper's 20.4 mm mean at 1 m
+exceeds its own 12.4 mm RMSE at 1 m, so they come from different captures).
 
 How
 ---
 1. Each whiteboard scene (``pepper_whiteboard_<d>m``, built by ``simsensors.scene.studies``) is rendered
    once with the PepperXtion (IR image, truth); the cover acts after rendering, so the same render
-   serves every trial.
+   serves every trial. The stored cover is evaluated on these renders first (the "stored" rows).
 2. Coarse search on a linear surrogate: per distance, the depth change of a unit ripple (horizontal
    displacement averaged over the 9 x 9 correlation window, ``dz = -z^2 dx / (f b)``) and of a unit
    prism on the board's pixels; planarity and true-plane RMSE follow in closed form, with the noise
@@ -29,15 +35,24 @@ How
    prism by a dense 2-D search.
 3. Refinement with the full simulation (warp, correlation, sub-pixel, quantisation, registration):
    Nelder-Mead on the best surrogate candidates.
-4. The result is written to ``simsensors/sensors/pepper_cover.py`` (with ``--write``) and the table of
-   simulated against published values is printed, together with the standalone Xtion (no cover) on the
-   same boards and the monocular model.
+4. ``OUT/pepper_cover.py`` (the module, as it would ship) and ``OUT/calibration.json`` (fitted and stored
+   parameters, losses, the per-distance table) are written; the table of simulated against published
+   values is printed, with the standalone Xtion (no cover) and the monocular model on the same boards.
 
-Usage::
+Run
+---
+::
 
-    .venv/bin/python scripts/calibrate_pepper.py            # fit and print, do not write
-    .venv/bin/python scripts/calibrate_pepper.py --write    # fit, print and store the parameters
-    .venv/bin/python scripts/calibrate_pepper.py --check    # only evaluate the stored parameters
+    .venv/bin/python tools/calibrate_pepper.py --out DIR            # fit; writes DIR/pepper_cover.py
+    .venv/bin/python tools/calibrate_pepper.py --out DIR --install  # ... and replaces the package's file
+    .venv/bin/python tools/calibrate_pepper.py --out DIR --check    # only evaluate the stored parameters
+    .venv/bin/python tools/calibrate_pepper.py --out DIR --quick    # smoke run: 1 and 3 m, a few trials
+
+The full fit makes about 90 full simulations of the six boards (2 candidates x 45, about 3 s each on two
+cores once the six renders are cached) plus the Xtion and monocular captures: roughly 5-10 minutes;
+``--check`` under a minute; ``--quick`` about 10 s (boards at 1 and 3 m, a coarse surrogate grid,
+6 simulations, no Xtion / monocular rows). ``--install`` refuses a ``--quick`` or ``--check``
+run and any existing file that this tool did not generate.
 """
 from __future__ import annotations
 
@@ -51,10 +66,10 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import simsensors as ss  # noqa: E402
+from _toolkit import OutDir, add_common, set_threads  # noqa: E402
 from simsensors.geometry import backproject, transform_points  # noqa: E402
 from simsensors.metrology import fit_plane_lsq, planarity_rmse, plane_rmse_to_truth  # noqa: E402
 from simsensors.render import render  # noqa: E402
@@ -62,7 +77,12 @@ from simsensors.scene.camera import Intrinsics  # noqa: E402
 from simsensors.sensors.structured_light import (PEPPER_COVER_FILE, CoverParams,  # noqa: E402
                                                  cover_displacement, load_pepper_cover)
 
-# REFERENCE.md 4.1 (Pepper paper tables 1-3; section III.A for the mean / farthest errors), mm
+TOOL = "calibrate_pepper"
+PAPER = "Bauer et al. 2019, IEEE Access 7, tables 1-3"
+# first docstring line of every generated pepper_cover.py: --install replaces only a file that carries it
+COVER_HEADER = '"""Fitted Pepper 1.8a lens-cover displacement field (structured_light.CoverParams).'
+
+# Bauer et al. 2019 (IEEE Access 7), tables 1-3; section III.A for the mean / farthest errors; mm
 DISTANCES_M = (1.0, 1.5, 2.0, 2.5, 3.0, 3.5)
 PUB_PLANARITY_MM = {1.0: 12.422, 1.5: 23.2205, 2.0: 37.6301, 2.5: 56.4277, 3.0: 70.0697, 3.5: 112.202}
 PUB_TRUE_PLANE_MM = {1.0: 93.7632, 1.5: 81.9094, 2.0: 55.7695, 2.5: 70.1055, 3.0: 119.266, 3.5: 285.817}
@@ -76,7 +96,7 @@ SEED = 0                        # capture seed of every simulated frame
 # loss weights: true-plane RMSE (cannot be met at 1-1.5 m by any displacement, see the report), density
 # (published 22.9-24.0 % at every distance: a tight constraint on holes), mean / farthest errors (weak)
 W_TRUE, W_DENSITY, W_EXTREMES = 0.15, 2.0, 0.05
-# "a wave-like pattern over the whole image" (REFERENCE.md 2; Pepper paper sec. III.A, fig. 2): at least two
+# "a wave-like pattern over the whole image" (Bauer et al. 2019, section III.A, fig. 2): at least two
 # periods across the 640-px width. Without this bound a single broad radial bend (wavelength ~620 px,
 # 1.5 px) fits the planarity as well (loss 0.606 against 0.609) but tears holes at the top and bottom of the
 # 1 m board (density 21 % instead of 24 %) and is no longer a ripple.
@@ -84,36 +104,26 @@ MAX_WAVELENGTH_PX = 320.0
 
 
 # ---------------------------------------------------------------------------------------------------
-def write_cover_file(cover: dict, provenance: dict, path: Path = PEPPER_COVER_FILE) -> None:
-    """Write the fitted parameters as a small Python module of two literal dicts (ships with the package)."""
-    text = ('"""Fitted Pepper 1.8a lens-cover displacement field (structured_light.CoverParams).\n\n'
-            'Written by ``scripts/calibrate_pepper.py --write``; do not edit by hand. Read (parsed, not imported)\n'
-            'by ``simsensors.sensors.structured_light.load_pepper_cover``.\n"""\n\n'
+def cover_module_text(cover: dict, provenance: dict) -> str:
+    """The fitted parameters as a small Python module of two literal dicts (ships with the package)."""
+    return (COVER_HEADER + "\n\n"
+            "Written by ``tools/calibrate_pepper.py --install``; do not edit by hand. Read (parsed, not imported)\n"
+            "by ``simsensors.sensors.structured_light.load_pepper_cover``.\n\"\"\"\n\n"
             f"COVER = {pprint.pformat(cover, sort_dicts=False)}\n\n"
             f"PROVENANCE = {pprint.pformat(provenance, sort_dicts=False, width=110)}\n")
-    tmp = path.with_suffix(".tmp")
+
+
+def install_cover_module(text: str, path: Path = PEPPER_COVER_FILE) -> None:
+    """Replace the package's cover module, only if it is missing or was generated by this tool."""
+    if path.exists() and not path.read_text(encoding="utf-8").startswith(COVER_HEADER):
+        raise SystemExit(f"{TOOL}: {path} was not generated by this tool; not replaced")
+    tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(text, encoding="utf-8")
     tmp.replace(path)
 
 
 def whiteboard_scene(d: float):
-    name = f"pepper_whiteboard_{d:.1f}m"
-    if name in ss.list_scenes():
-        return ss.load_scene(name)
-    # fallback while the study scenes are absent: a matte board in front of a wall
-    return ss.scene_from_toml(f"""
-name = "{name}"
-[[objects]]
-kind = "board"
-size_m = [1.2, 0.9, 0.02]
-position_m = [0.0, 0.0, {d + 0.01}]
-material = "matte_white"
-[[objects]]
-kind = "box"
-size_m = [10.0, 3.0, 0.1]
-position_m = [0.0, 0.0, {d + 0.07}]
-material = "matte_grey"
-""", source=name)
+    return ss.load_scene(f"pepper_whiteboard_{d:.1f}m")
 
 
 def board_id(scene) -> int:
@@ -258,10 +268,10 @@ class Surrogate:
         return P, T
 
 
-def surrogate_search(sur: Surrogate, n_best=4, max_wavelength_px=MAX_WAVELENGTH_PX):
-    lams = np.geomspace(40.0, 800.0, 28)
+def surrogate_search(sur: Surrogate, n_best=4, max_wavelength_px=MAX_WAVELENGTH_PX, coarse=False):
+    lams = np.geomspace(40.0, 800.0, 10 if coarse else 28)
     lams = lams[lams <= max_wavelength_px]
-    phis = np.linspace(0.0, 2 * np.pi, 12, endpoint=False)
+    phis = np.linspace(0.0, 2 * np.pi, 4 if coarse else 12, endpoint=False)
     A = np.linspace(0.0, 2.5, 126)[:, None]
     p = np.linspace(-1.5, 1.5, 121)[None, :]
     cands = []
@@ -321,35 +331,67 @@ def density_on_grid(frame, scene) -> float:
     return 100.0 * float(np.isfinite(frame.images["depth_registered_m"][roi]).mean())
 
 
+def measures_table(meas: dict, density: dict | None = None) -> dict:
+    """Per distance: the simulated measures with the published values beside them (JSON-ready)."""
+    out = {}
+    for d, m in meas.items():
+        dens = density[d] if density else m.density_pct
+        out[f"{d:.1f}"] = {"planarity_mm": [round(m.planarity_mm, 2), PUB_PLANARITY_MM[d]],
+                           "true_plane_mm": [round(m.true_plane_mm, 2), PUB_TRUE_PLANE_MM[d]],
+                           "density_pct": [round(dens, 2), PUB_DENSITY_PCT[d]],
+                           "mean_abs_mm": round(m.mean_abs_mm, 2), "max_abs_mm": round(m.max_abs_mm, 2)}
+    return out
+
+
+def cover_dict(cover: CoverParams) -> dict:
+    return {"amplitude_px": round(cover.amplitude_px, 4), "wavelength_px": round(cover.wavelength_px, 2),
+            "phase_rad": round(cover.phase_rad, 4), "prism_px": round(cover.prism_px, 4)}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--write", action="store_true", help="store the fitted parameters in pepper_cover.py")
+    add_common(ap)
+    ap.add_argument("--install", action="store_true",
+                    help="replace simsensors/sensors/pepper_cover.py by the fitted module (full fit only)")
     ap.add_argument("--check", action="store_true", help="only evaluate the stored parameters")
-    ap.add_argument("--evals", type=int, default=45, help="full simulations per refined candidate")
-    ap.add_argument("--candidates", type=int, default=2, help="surrogate candidates to refine")
+    ap.add_argument("--quick", action="store_true",
+                    help="smoke run: boards at 1 and 3 m, coarse surrogate, 6 simulations, no Xtion / monocular")
+    ap.add_argument("--evals", type=int, default=None, help="full simulations per refined candidate (45; quick 6)")
+    ap.add_argument("--candidates", type=int, default=None, help="surrogate candidates to refine (2; quick 1)")
     ap.add_argument("--no-mono", action="store_true", help="skip the monocular rows")
     ap.add_argument("--max-wavelength", type=float, default=MAX_WAVELENGTH_PX,
                     help="largest ripple wavelength (px) the fit may use")
     args = ap.parse_args(argv)
+    if args.install and (args.quick or args.check):
+        ap.error("--install needs a full fit (no --quick, no --check)")
+    out = OutDir(args.out, TOOL)
+    names = ["calibration.json"] + ([] if args.check else ["pepper_cover.py"])
+    out.check(*names)
+    evals = args.evals if args.evals is not None else (6 if args.quick else 45)
+    n_cand = args.candidates if args.candidates is not None else (1 if args.quick else 2)
+    distances = (1.0, 3.0) if args.quick else DISTANCES_M
+    set_threads(args.threads)
     t0 = time.time()
-    rig = PepperRig()
+    rig = PepperRig(distances)
     print(f"rendered {len(rig.scenes)} whiteboard scenes in {time.time() - t0:.1f} s "
           f"({', '.join(sc.name for sc in rig.scenes.values())})")
     base = rig.simulate(None)
+    stored = load_pepper_cover()
+    stored_meas = rig.simulate(stored)
+    stored_loss = loss(stored_meas)
+    print(f"stored cover: {stored} (loss {stored_loss:.4f} on these boards)")
     if args.check:
-        cover = load_pepper_cover()
-        print(f"stored cover: {cover}")
-        pep = rig.simulate(cover)
-        L = loss(pep)
+        cover, L, pep = stored, stored_loss, stored_meas
     else:
         sur = Surrogate(rig, base)
-        cands = surrogate_search(sur, n_best=max(1, args.candidates), max_wavelength_px=args.max_wavelength)
+        cands = surrogate_search(sur, n_best=max(1, n_cand), max_wavelength_px=args.max_wavelength,
+                                 coarse=args.quick)
         for c in cands:
             print(f"surrogate candidate: loss {c[0]:.4f} wavelength {c[1]:.1f} px phase {c[2]:.2f} rad "
                   f"amplitude {c[3]:.3f} px prism {c[4]:.3f} px")
         best = None
         for c in cands:
-            cov, L, meas = refine(rig, (c[3], c[1], c[2], c[4]), max_evals=args.evals,
+            cov, L, meas = refine(rig, (c[3], c[1], c[2], c[4]), max_evals=evals,
                                   max_wavelength_px=args.max_wavelength)
             if best is None or L < best[1]:
                 best = (cov, L, meas)
@@ -359,28 +401,28 @@ def main(argv=None) -> int:
     for d, sc in rig.scenes.items():
         f = s.process(rig.views[d], sc, sc.T_world_cam, SEED)
         pep_density[d] = density_on_grid(f, sc)
-    xt = {}
-    sx = ss.make_sensor("xtion")
-    for d, sc in rig.scenes.items():
-        xt[d] = frame_measures(sx.capture(sc, seed=SEED), sc)
-    mono = None
-    if not args.no_mono and "monocular" in ss.list_sensors():
-        sm = ss.make_sensor("monocular")
-        mono = {d: frame_measures(sm.capture(sc, seed=SEED), sc) for d, sc in rig.scenes.items()}
+    xt, mono = {}, None
+    if not args.quick:
+        sx = ss.make_sensor("xtion")
+        xt = {d: frame_measures(sx.capture(sc, seed=SEED), sc) for d, sc in rig.scenes.items()}
+        if not args.no_mono and "monocular" in ss.list_sensors():
+            sm = ss.make_sensor("monocular")
+            mono = {d: frame_measures(sm.capture(sc, seed=SEED), sc) for d, sc in rig.scenes.items()}
     print()
     print(f"cover: amplitude {cover.amplitude_px:.3f} px, wavelength {cover.wavelength_px:.1f} px, "
           f"phase {cover.phase_rad:.3f} rad, prism {cover.prism_px:.3f} px   (loss {L:.4f})")
     print()
     print("d_m | Pepper planarity sim/pub mm | RMSE true plane sim/pub mm | density sim/pub % | "
-          "mean|max to plane sim mm | xtion (no cover) planarity/true mm"
+          "mean|max to plane sim mm" + (" | xtion (no cover) planarity/true mm" if xt else "")
           + (" | monocular planarity sim/pub | monocular true plane sim/pub" if mono else ""))
     for d in rig.distances:
-        m, x = pep[d], xt[d]
+        m = pep[d]
         row = (f"{d:.1f} | {m.planarity_mm:6.1f} / {PUB_PLANARITY_MM[d]:6.1f} ({m.planarity_mm / PUB_PLANARITY_MM[d] - 1:+.0%})"
                f" | {m.true_plane_mm:6.1f} / {PUB_TRUE_PLANE_MM[d]:6.1f} (x{m.true_plane_mm / PUB_TRUE_PLANE_MM[d]:.2f})"
                f" | {pep_density[d]:5.2f} / {PUB_DENSITY_PCT[d]:5.2f}"
-               f" | {m.mean_abs_mm:5.1f} | {m.max_abs_mm:6.1f}"
-               f" | {x.planarity_mm:5.1f} / {x.true_plane_mm:5.1f}")
+               f" | {m.mean_abs_mm:5.1f} | {m.max_abs_mm:6.1f}")
+        if xt:
+            row += f" | {xt[d].planarity_mm:5.1f} / {xt[d].true_plane_mm:5.1f}"
         if mono:
             mm = mono[d]
             row += (f" | {mm.planarity_mm:6.1f} / {PUB_MONO_PLANARITY_MM[d]:6.1f}"
@@ -388,30 +430,40 @@ def main(argv=None) -> int:
         print(row)
     print(f"published: mean {PUB_MEAN_1M_MM} mm and farthest {PUB_MAX_1M_MM} mm at 1 m, farthest "
           f"{PUB_MAX_3M_MM} mm at 3 m (section III.A)")
-    print(f"total {time.time() - t0:.0f} s")
-    if args.write and not args.check:
-        cover_d = {"amplitude_px": round(cover.amplitude_px, 4), "wavelength_px": round(cover.wavelength_px, 2),
-                   "phase_rad": round(cover.phase_rad, 4), "prism_px": round(cover.prism_px, 4)}
-        prov = {
-            "summary": "fitted by scripts/calibrate_pepper.py to REFERENCE.md 4.1 (Pepper paper tables 1-3)",
-            "units": "pixels of the 640 x 480 IR image; field as in structured_light.CoverParams",
-            "script": "scripts/calibrate_pepper.py --write",
-            "scenes": [sc.name for sc in rig.scenes.values()],
-            "seed": SEED,
-            "loss": round(L, 5),
-            "max_wavelength_px": args.max_wavelength,
-            "loss_definition": f"sum log^2(planarity sim/pub) + {W_TRUE} sum log^2(true-plane sim/pub) "
-                               f"+ {W_DENSITY} sum log^2(density sim/pub) "
-                               f"+ {W_EXTREMES} (log^2 mean 1 m + log^2 max 1 m + log^2 max 3 m)",
-            "per_distance_sim_vs_pub": {
-                f"{d:.1f}": {"planarity_mm": [round(pep[d].planarity_mm, 2), PUB_PLANARITY_MM[d]],
-                             "true_plane_mm": [round(pep[d].true_plane_mm, 2), PUB_TRUE_PLANE_MM[d]],
-                             "density_pct": [round(pep_density[d], 2), PUB_DENSITY_PCT[d]],
-                             "mean_abs_mm": round(pep[d].mean_abs_mm, 2), "max_abs_mm": round(pep[d].max_abs_mm, 2)}
-                for d in rig.distances},
-        }
-        write_cover_file(cover_d, prov)
-        print(f"wrote {PEPPER_COVER_FILE.relative_to(ROOT)}")
+    elapsed = time.time() - t0
+    print(f"total {elapsed:.0f} s")
+    prov = {
+        "summary": f"fitted by tools/calibrate_pepper.py to {PAPER}",
+        "units": "pixels of the 640 x 480 IR image; field as in structured_light.CoverParams",
+        "script": "tools/calibrate_pepper.py --install",
+        "scenes": [sc.name for sc in rig.scenes.values()],
+        "seed": SEED,
+        "loss": round(L, 5),
+        "max_wavelength_px": args.max_wavelength,
+        "loss_definition": f"sum log^2(planarity sim/pub) + {W_TRUE} sum log^2(true-plane sim/pub) "
+                           f"+ {W_DENSITY} sum log^2(density sim/pub) "
+                           f"+ {W_EXTREMES} (log^2 mean 1 m + log^2 max 1 m + log^2 max 3 m)",
+        "per_distance_sim_vs_pub": measures_table(pep, pep_density),
+    }
+    report = {"mode": "check" if args.check else ("quick" if args.quick else "fit"),
+              "distances_m": list(rig.distances), "elapsed_s": round(elapsed, 1),
+              "stored_cover": {**cover_dict(stored), "source": stored.source}, "stored_loss": round(stored_loss, 5),
+              "stored_per_distance": measures_table(stored_meas),
+              "cover": cover_dict(cover), "loss": round(L, 5), "provenance": prov}
+    if xt:
+        report["xtion_per_distance"] = measures_table(xt)
+    if mono:
+        report["monocular_per_distance"] = {f"{d:.1f}": {"planarity_mm": [round(m.planarity_mm, 2), PUB_MONO_PLANARITY_MM[d]],
+                                                         "true_plane_mm": [round(m.true_plane_mm, 2), PUB_MONO_TRUE_PLANE_MM[d]]}
+                                            for d, m in mono.items()}
+    out.write_json("calibration.json", report)
+    if not args.check:
+        text = cover_module_text(cover_dict(cover), prov)
+        out.write_text("pepper_cover.py", text)
+        if args.install:
+            install_cover_module(text)
+            print(f"installed {PEPPER_COVER_FILE.name} into {PEPPER_COVER_FILE.parent}")
+    print("wrote", out.path)
     return 0
 
 
