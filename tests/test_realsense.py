@@ -221,7 +221,7 @@ def test_laser_speckle_adds_depth_noise_and_differs_between_imagers():
 
 @pytest.mark.slow
 def test_subpixel_rms_meets_intels_figure_when_converged():
-    """Calibration check (scripts/d415_subpixel_rms.py): the study board at 1 m made of opaque wall paint
+    """Calibration check (tools/d415_subpixel_rms.py): the study board at 1 m made of opaque wall paint
     (Intel's figure is for a plain flat target; the study's wood is translucent), 1280 x 720, 64 spp, raw
     depth, central 20 % ROI gives about Intel's 0.08 px subpixel RMS (librealsense issue 3904). Measured
     0.081 px at the default contrast 0.15 (seed 0); tolerance 0.065-0.10 px for one seed. At 4 spp the render

@@ -250,7 +250,7 @@ def test_pepper_geometry_registration_and_density(pepper_frames):
 
 def test_pepper_ripple_grows_with_distance_and_xtion_has_none(pepper_frames):
     cover = load_pepper_cover()
-    assert not cover.is_zero, "pepper_cover.py missing: run scripts/calibrate_pepper.py --write"
+    assert not cover.is_zero, "pepper_cover.py missing: run tools/calibrate_pepper.py --out DIR --install"
     r1 = _ripple_rms_mm(pepper_frames[1.0][0])
     r3 = _ripple_rms_mm(pepper_frames[3.0][0])
     x3 = _ripple_rms_mm(pepper_frames[3.0][1])

@@ -26,7 +26,7 @@ What it changes and what it does not:
 * the reflected light has travelled :func:`dipole_mean_path_mm` inside (4.2 mm for the study's wood);
   this screen-space step does not delay anything, the ToF integrator adds the delay to its paths
   (:mod:`simsensors.render.tof`, ``set_shape_delays``: the wood reads 3.1 mm far; other coefficients:
-  ``scripts/wood_tof_delay.py``).
+  ``tools/wood_tof_delay.py``).
 """
 from __future__ import annotations
 

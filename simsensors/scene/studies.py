@@ -109,7 +109,7 @@ def _room(floor_drop: float, back_z: float) -> list:
     sensor are estimates (a teaching lab; the thesis gives no room plan); height from ``STUDY["room"]``.
     The concrete-wall shots use the floor only: the wall closes the view, and where it stood (a hall, an
     atrium or outdoors) is not known; a 2.6 m ceiling in front of it would add ~+100 mm of multipath at
-    3 m (``scripts/tof_room_probe.py``), against the thesis' good wall distances at 0 and 30 deg.
+    3 m (``tof_room_probe`` in docs/probes.md), against the thesis' good wall distances at 0 and 30 deg.
     Side effect on the passive imagers (direct-light renderers): the walls and ceiling block most of the
     constant ambient term, so the visible radiance of the board is about half of that in the former
     open room (floor and back wall only), e.g. 0.029 instead of 0.067 at 3 m and 0 deg."""

@@ -59,7 +59,7 @@ STUDY_MATERIALS = (
         # is the translucent end). Until stop 6 it was 2 /mm, recalled from time-resolved measurements of
         # dry softwood (Kienle et al. 2008; D'Andrea et al. 2008), never checked; that value made a ToF read
         # the board 8.6 mm far, which the thesis' good ToF board distance at 0.5 m rules out (with the
-        # albedo-consistent mu_a it allows mu_s' >= 3.2 /mm: scripts/wood_tof_delay.py).
+        # albedo-consistent mu_a it allows mu_s' >= 3.2 /mm: tools/wood_tof_delay.py).
         # The absorption is not taken from a paper but set so that the dipole's total diffuse reflectance
         # equals the 0.6 albedo above (R_d 0.600 at 0.0499 /mm; the inversion of R_d that Jensen & Buhler
         # 2002 use to build a translucent material from its reflectance), so the spread and the power
@@ -112,7 +112,7 @@ STUDY_MATERIALS = (
         # measured flat 0.026-0.030 over 400-700 nm (AntonPalmqvist/physically-based-api, cast-iron; assumed
         # the same at 850 nm). The MERL fits put 40-47 % of that steel's reflected light in the diffuse term;
         # this layer model puts about 15 % there (base 0.03 under an interface of F0 0.15), so it is the
-        # glossier reading (scripts/iron_finish_probe.py measures what it does to the sphere findings).
+        # glossier reading (what it does to the sphere findings: iron_finish_probe in docs/probes.md).
         visible=Appearance("roughplastic", _grey(0.03), alpha=0.19, int_ior=2.236),
         nir=Appearance("roughplastic", _grey(0.03), alpha=0.19, int_ior=2.236),
         source="magnetite n 2.236 at 850 nm (Querry 1985); alpha 0.19 from MERL black-oxidized-steel fits "

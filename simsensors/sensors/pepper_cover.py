@@ -1,6 +1,6 @@
 """Fitted Pepper 1.8a lens-cover displacement field (structured_light.CoverParams).
 
-Written by ``scripts/calibrate_pepper.py --write``; do not edit by hand. Read (parsed, not imported)
+Written by ``tools/calibrate_pepper.py --install``; do not edit by hand. Read (parsed, not imported)
 by ``simsensors.sensors.structured_light.load_pepper_cover``.
 """
 
