@@ -1,5 +1,5 @@
 """The pedal scans of one sensor's presets: each unit alone (every preset renders every frame) against the
-study's group (:func:`simsensors.metrology.study.run_unit_group`: captured in lockstep, each frame rendered
+study's group (:func:`simsensors.studies.thesis.run.run_unit_group`: captured in lockstep, each frame rendered
 once for all presets), in one run on this host, with the same parts.
 
     .venv/bin/python benchmarks/bench_pedal_lockstep.py [--sensor d415] [--frames 20] [--threads 2]
@@ -41,9 +41,10 @@ def main(argv=None):
     ap.add_argument("--frames", type=int, default=20, help="pedal frames per scan (100 in the full study)")
     ap.add_argument("--threads", type=int, default=2)
     a = ap.parse_args(argv)
-    from simsensors.metrology import study as S
+    from simsensors.studies.common import worker_init
+    from simsensors.studies.thesis import run as S
 
-    S._worker_init(a.threads)
+    worker_init(a.threads)
     cfg = S.StudyConfig(pedal_frames=a.frames, figures=False)
     units = [u for u in S.plan_units([a.sensor], cfg)[0] if u.experiment == "pedal"]
     if len(units) < 2:

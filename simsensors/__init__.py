@@ -10,18 +10,14 @@ Importing this package is light: Mitsuba, Open3D and OpenCV load only when used.
 """
 from __future__ import annotations
 
-__version__ = "0.1.0"
-
+from .dataset import open_dataset
 from .frame import Frame, Invalid, Truth
 from .scene import (CameraPose, Intrinsics, Scene, SceneError, list_materials, list_scenes, load_scene,
                     scene_from_dict, scene_from_toml)
+from .provenance import package_version
 from .sensors import list_sensors, make_sensor
 
-
-def open_dataset(path):
-    """Open a dataset written by ``simsensors render``; iterate it for :class:`Frame` objects."""
-    from .dataset import open_dataset as _open
-    return _open(path)
+__version__ = package_version()   # one source: the package metadata (pyproject.toml)
 
 
 __all__ = ["__version__", "Frame", "Invalid", "Truth", "CameraPose", "Intrinsics", "Scene", "SceneError",

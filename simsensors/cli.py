@@ -8,9 +8,19 @@ from __future__ import annotations
 import argparse
 import json
 import re
+import shutil
 import sys
+import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
+
+from .dataset import DatasetError, write_dataset
+from .dataset.io import DEPTH_SCALE_M, _imwrite16, depth_to_png16, missing_dirs
+from .metrology.fits import fit_plane_lsq, fit_sphere_lsq
+from .scene import SceneError, list_scenes, load_scene
+from .sensors import list_sensors, make_sensor, sensor_class
 
 __all__ = ["main"]
 
@@ -36,7 +46,6 @@ def _parse_params(items: list[str]) -> dict:
 
 def _study_params(items: list[str]) -> dict:
     """``SENSOR.KEY=VALUE`` items -> {sensor: {key: value}}, each sensor's overrides checked by building it."""
-    from .sensors import list_sensors
     out: dict = {}
     for it in items or []:
         key, sep, value = it.partition("=")
@@ -46,7 +55,6 @@ def _study_params(items: list[str]) -> dict:
         if sensor not in list_sensors():
             raise UsageError(f"--param {it!r}: unknown sensor {sensor!r} (sensors: {', '.join(list_sensors())})")
         out.setdefault(sensor, {}).update(_parse_params([f"{name}={value}"]))
-    from .sensors import make_sensor
     for sensor, params in out.items():
         # every preset the study runs: an override may clash with what one preset sets
         for preset in [None, *sorted(make_sensor(sensor).presets)]:
@@ -55,7 +63,6 @@ def _study_params(items: list[str]) -> dict:
 
 
 def _make_sensor(name, preset, params):
-    from .sensors import make_sensor
     try:
         return make_sensor(name, preset=preset, **params)
     except (ValueError, TypeError) as e:
@@ -63,7 +70,6 @@ def _make_sensor(name, preset, params):
 
 
 def _load_scene(name):
-    from .scene import SceneError, load_scene
     try:
         return load_scene(name)
     except SceneError as e:
@@ -71,7 +77,6 @@ def _load_scene(name):
 
 
 def cmd_render(a) -> int:
-    from .dataset import DatasetError, write_dataset
     scene = _load_scene(a.scene)
     sensor = _make_sensor(a.sensor, a.preset, _parse_params(a.param))
     t0 = time.perf_counter()
@@ -92,7 +97,6 @@ def cmd_render(a) -> int:
 
 
 def cmd_sensors(a) -> int:
-    from .sensors import list_sensors, sensor_class
     for n in list_sensors():
         cls = sensor_class(n)
         presets = ", ".join(sorted(cls.presets)) or "-"
@@ -107,7 +111,6 @@ def cmd_sensors(a) -> int:
 
 
 def cmd_scenes(a) -> int:
-    from .scene import list_scenes
     names = [n for n in list_scenes() if not a.filter or a.filter in n]
     for n in names:
         print(n)
@@ -118,8 +121,7 @@ def cmd_scenes(a) -> int:
 
 def depth_colormap_png(depth_m, path) -> None:
     """Write a colour-mapped 8-bit PNG of a depth image (invalid pixels black)."""
-    import cv2
-    import numpy as np
+    import cv2  # deferred: OpenCV is heavy and only the demo's colour map needs it
     d = np.asarray(depth_m, dtype=np.float64)
     ok = np.isfinite(d)
     img = np.zeros(d.shape + (3,), np.uint8)
@@ -132,11 +134,39 @@ def depth_colormap_png(depth_m, path) -> None:
         raise OSError(f"could not write {path}")
 
 
+def demo_checks(scene, frame) -> list[str]:
+    """One line per sphere / board of the scene: least-squares fits of the frame's points against the truth."""
+    lines = []
+    inst = frame.truth.instance_id
+    for o in scene.objects:
+        m = inst == o.instance_id
+        if m.sum() < 10:
+            continue
+        p = frame.points_m("world", mask=m)
+        if len(p) < 10:
+            continue
+        if o.kind == "sphere":
+            fit = fit_sphere_lsq(p)
+            dc = np.linalg.norm(fit.centre_m - np.asarray(o.truth["centre_m"]))
+            lines.append(f"sphere #{o.instance_id}: radius {1e3 * fit.radius_m:.4f} mm (true {1e3 * o.radius_m:.4f}), "
+                         f"centre off by {1e3 * dc:.4f} mm over {len(p)} points")
+        elif o.kind == "board":
+            nt = np.asarray(o.truth["plane"]["normal"])
+            if frame.truth.normals_cam is not None:  # front face only (the side faces share the id)
+                n_cam = frame.T_world_cam[:3, :3].T @ nt
+                m = m & (np.nan_to_num(frame.truth.normals_cam) @ n_cam > 0.999)
+                p = frame.points_m("world", mask=m)
+            fit = fit_plane_lsq(p)
+            n, d = fit.normal, fit.offset_m
+            ang = np.degrees(np.arccos(min(1.0, abs(n @ nt))))
+            doff = abs(d * np.sign(n @ nt) - o.truth["plane"]["offset_m"])
+            lines.append(f"board #{o.instance_id}: front-face plane normal off by {ang:.5f} deg, offset by "
+                         f"{1e3 * doff:.4f} mm, flatness rms {1e3 * fit.residuals_m.std():.4f} mm over {len(p)} points")
+    return lines
+
+
 def cmd_demo(a) -> int:
     """Render the demo scene with the ideal sensor; write depth PNGs and a PLY; print a summary."""
-    import numpy as np
-    from .dataset.io import _imwrite16, depth_to_png16, missing_dirs, DEPTH_SCALE_M
-    from .metrology_quick import quick_checks
     scene = _load_scene(a.scene)
     sensor = _make_sensor(a.sensor, None, {})
     out = Path(a.out)
@@ -156,8 +186,6 @@ def cmd_demo(a) -> int:
         raise UsageError(str(e)) from None
     t1 = time.perf_counter()
     # all three files into a temporary directory first, then moved into place: a failure leaves none of them
-    import shutil
-    import tempfile
     tmp = None
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -184,7 +212,7 @@ def cmd_demo(a) -> int:
            else "no valid depth (nothing in view?)")
     print(f"scene {scene.name} ({len(scene.objects)} objects) with sensor {sensor.name}: "
           f"{s['size'][0]}x{s['size'][1]}, {s['valid_pct']:.1f} % valid, {rng}, captured in {t1 - t0:.2f} s")
-    for line in quick_checks(scene, frame):
+    for line in demo_checks(scene, frame):
         print("  " + line)
     print(f"wrote {out / 'depth.png'} (uint16, {round(1 / DEPTH_SCALE_M)} units per metre), "
           f"{out / 'depth_vis.png'}, {out / 'points.ply'} ({len(frame.points_m())} points)")
@@ -196,7 +224,6 @@ def _check_study_sensors(names) -> None:
     record the typo as a skipped sensor only after the others have run)."""
     if names is None:
         return
-    from .sensors import list_sensors
     if not names:
         raise UsageError(f"--sensors needs at least one name (sensors: {', '.join(list_sensors())}); leave it out "
                          f"for all of them")
@@ -209,7 +236,7 @@ def _check_study_experiments(names):
     """``--experiments``: refuse an empty list or an unknown name before anything runs; None when not given."""
     if names is None:
         return None
-    from .metrology.study import EXPERIMENTS
+    from .studies.thesis import EXPERIMENTS  # deferred: the study code loads only for the study commands
     if not names:
         raise UsageError(f"--experiments needs at least one name ({', '.join(EXPERIMENTS)}); leave it out for all "
                          f"of them")
@@ -236,7 +263,6 @@ def _check_study_out(out, study: str) -> None:
     """``--out`` of a study: a new directory, an empty one (hidden files such as ``.DS_Store`` aside) or an
     earlier output of the same study; not a file, not below a file, not a non-empty directory of something
     else (the study writes parts/, figures/, results.csv and its report into it)."""
-    from .dataset.io import missing_dirs
     out = Path(out)
     blocker = missing_dirs(out)[1]
     if blocker is not None:
@@ -257,7 +283,7 @@ def cmd_study(a) -> int:
     _check_study_out(a.out, a.study)
     if a.study == "thesis":
         try:
-            from .metrology.study import run_thesis_study
+            from .studies.thesis import run_thesis_study  # deferred: the study code loads only for the study commands
         except ImportError as e:
             raise UsageError(f"the thesis study runner is not available in this build ({e})") from None
         if a.report_only:
@@ -271,7 +297,7 @@ def cmd_study(a) -> int:
                                "--experiments": a.experiments is not None, "--jobs": a.jobs != 1},
                            "with --report-only, which rewrites a finished study's report from its results.csv "
                            "(rerun the study with them instead)")
-            from .metrology.study import rewrite_thesis_report
+            from .studies.thesis import rewrite_thesis_report  # deferred: the study code loads only for the study commands
             try:
                 return rewrite_thesis_report(a.out)
             except ValueError as e:
@@ -283,7 +309,7 @@ def cmd_study(a) -> int:
         if a.repeats < 1:
             raise UsageError(f"--repeats must be at least 1, got {a.repeats}")
         if a.roi is not None or params or a.repeats != 1 or experiments is not None:
-            from .metrology.study import EXPERIMENTS, StudyConfig
+            from .studies.thesis import EXPERIMENTS, StudyConfig  # deferred: the study code loads only for the study commands
             config = StudyConfig(quick=a.quick, roi=a.roi or "truth", sensor_params=params, repeats=a.repeats,
                                  experiments=experiments or EXPERIMENTS)
         return run_thesis_study(out=a.out, quick=a.quick, sensors=a.sensors, jobs=a.jobs, config=config) or 0
@@ -295,7 +321,7 @@ def cmd_study(a) -> int:
                            "--jobs": a.jobs != 1},
                        "on the Pepper study (they apply to the thesis study only)")
         try:
-            from .fusion.study import run_pepper_study
+            from .studies.pepper.study import run_pepper_study  # deferred: the study code loads only for the study commands
         except ImportError as e:
             raise UsageError(f"the Pepper study runner is not available in this build ({e})") from None
         return run_pepper_study(out=a.out, quick=a.quick) or 0
@@ -303,7 +329,7 @@ def cmd_study(a) -> int:
 
 
 def cmd_compare(a) -> int:
-    from .metrology.compare import STATUS_ORDER, compare_studies, write_comparison
+    from .studies.compare import STATUS_ORDER, compare_studies, write_comparison  # deferred: the study code loads only for the study commands
     metrics = [m for m in (a.metrics or "").split(",") if m] or None
     labels = None
     if a.labels:

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._optional import open3d as o3d
 from .geometry import backproject, transform_points
 from ._lazy import lazy_getattribute
 from .scene.camera import Intrinsics
@@ -119,14 +120,12 @@ class Frame:
 
     def to_open3d(self, frame: str = "camera", mask: np.ndarray | None = None):
         """``open3d.geometry.PointCloud`` of :meth:`points_m`."""
-        import open3d as o3d
         pc = o3d.geometry.PointCloud()
         pc.points = o3d.utility.Vector3dVector(self.points_m(frame, mask))
         return pc
 
     def save_points(self, path, frame: str = "camera") -> Path:
         """Write the valid points as ``.ply`` or ``.pcd`` (by suffix), atomically."""
-        import open3d as o3d
         path = Path(path)
         if path.suffix.lower() not in (".ply", ".pcd"):
             raise ValueError(f"point cloud path must end in .ply or .pcd, got {path.name}")

@@ -135,6 +135,21 @@ def test_resume_refuses_frames_of_another_version(demo_scene, tmp_path):
     assert len(ss.open_dataset(out)) == 1
 
 
+def test_resume_refuses_frames_of_other_code(demo_scene, tmp_path):
+    """Same version, other code (an edited sensor default, a fixed matcher): the code fingerprint differs."""
+    from simsensors.provenance import code_fingerprint
+    s = ss.make_sensor("ideal", width=32, height=24)
+    out = tmp_path / "ds"
+    write_dataset(demo_scene, s, out, frames=1)
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["code_fingerprint"] == code_fingerprint()
+    m["code_fingerprint"] = "0123456789abcdef"
+    (out / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(DatasetError, match="other simsensors code .*0123456789abcdef"):
+        write_dataset(demo_scene, s, out, frames=2)
+    assert len(ss.open_dataset(out)) == 1
+
+
 def test_cli_render_bad_scene_exit_2_nothing_written(tmp_path, capsys):
     bad = tmp_path / "bad.toml"
     bad.write_text('name="x"\n[[objects]]\nkind="sphere"\nradius_m=-1\nposition_m=[0,0,1]\n')

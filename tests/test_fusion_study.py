@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import simsensors as ss
-from simsensors.fusion.report import PUBLISHED, pattern_checks
-from simsensors.fusion.study import (METHODS, METRICS, PEPPER_DISTANCES_M, Provider, StudyConfig, find_pepper_scenes,
+from simsensors.studies.pepper.report import PUBLISHED, pattern_checks
+from simsensors.studies.pepper.study import (METHODS, METRICS, PEPPER_DISTANCES_M, Provider, StudyConfig, find_pepper_scenes,
                                      missing_requirements, read_csv, run_pepper_study, segment_board_depth)
 
 from test_fusion import K_FIX, make_fixture_pair  # noqa: E402  (fixture builder shared with the fusion tests)
@@ -138,7 +138,7 @@ def test_depth_segmentation_finds_the_board():
     with pytest.raises(ValueError, match="too few"):
         segment_board_depth(np.full(board.shape, np.nan), K_FIX, (10, 10))
     # the study's depth segmentation gives the measures of the truth mask
-    from simsensors.fusion.study import measure_methods
+    from simsensors.studies.pepper.study import measure_methods
     cfg = StudyConfig(planarity_trials=2000)
     truth = measure_methods(pr["scene"], pr["depth_frame"], pr["mono_frame"], cfg, v2=v2)["metrics"]
     depth = measure_methods(pr["scene"], pr["depth_frame"], pr["mono_frame"],

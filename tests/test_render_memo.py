@@ -35,7 +35,7 @@ def _alone_then_grouped(tmp_path, monkeypatch, units, cfg):
     """Run ``units`` one by one into ``tmp_path/alone``, then as a group into ``tmp_path/grouped``,
     counting backend renders. Returns (alone dir, grouped dir, renders alone, renders grouped, group wall s)."""
     import time
-    from simsensors.metrology import study as S
+    from simsensors.studies.thesis import run as S
     alone, grouped = tmp_path / "alone", tmp_path / "grouped"
     alone.mkdir()
     grouped.mkdir()
@@ -54,7 +54,7 @@ def test_presets_grouped_on_one_render_give_the_parts_of_units_run_alone(tmp_pat
     """D415 presets differ only in the processing: the group renders the board once and every preset's
     part (rows) is the one the unit run alone writes."""
     from test_study import tiny_scenes
-    from simsensors.metrology import study as S
+    from simsensors.studies.thesis import run as S
     small = {"width": 320, "height": 180, "num_disparities": 64}
     cfg = S.StudyConfig(sensor_params={"d415": small}, figures=False,
                         presets={"d415": ["high_accuracy", "high_density"]})
@@ -75,7 +75,7 @@ def test_pedal_presets_captured_in_lockstep_render_each_frame_once(tmp_path, mon
     (not once per preset) and each preset's rows are those of the unit run alone (the pipelines' run
     times aside)."""
     from test_study import tiny_scenes
-    from simsensors.metrology import study as S
+    from simsensors.studies.thesis import run as S
     small = {"width": 320, "height": 180, "num_disparities": 64}
     cfg = S.StudyConfig(sensor_params={"d415": small}, figures=False, pedal_frames=3,
                         presets={"d415": ["high_accuracy", "high_density"]}, pipelines=("thesis", "true_poses"))
@@ -107,7 +107,7 @@ def test_pedal_presets_captured_in_lockstep_render_each_frame_once(tmp_path, mon
 
 def test_a_failing_pedal_capture_in_a_group_is_recorded_for_that_unit_only(tmp_path, monkeypatch):
     from test_study import tiny_scenes
-    from simsensors.metrology import study as S
+    from simsensors.studies.thesis import run as S
     small = {"width": 160, "height": 90, "num_disparities": 32}
     cfg = S.StudyConfig(sensor_params={"d415": small}, figures=False, pedal_frames=2,
                         presets={"d415": ["high_accuracy", "high_density"]}, pipelines=("true_poses",))

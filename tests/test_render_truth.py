@@ -49,10 +49,11 @@ def test_truth_normals_face_camera_and_are_exact_on_sphere(demo_scene, ideal_fra
 
 
 def test_least_squares_sphere_fit_on_points_recovers_truth(demo_scene, ideal_frame):
-    from simsensors.metrology_quick import _fit_sphere
+    from simsensors.metrology import fit_sphere_lsq
     sphere = demo_scene.objects[1]
     p = ideal_frame.points_m(mask=ideal_frame.truth.instance_id == sphere.instance_id)
-    c, r = _fit_sphere(p)
+    fit = fit_sphere_lsq(p)
+    c, r = fit.centre_m, fit.radius_m
     assert abs(r - sphere.radius_m) < 0.05e-3
     assert np.linalg.norm(c - sphere.truth["centre_m"]) < 0.05e-3
 

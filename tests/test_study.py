@@ -14,9 +14,9 @@ import pytest
 
 import simsensors.sensors as sensors_pkg
 from simsensors.cli import main as cli_main
-from simsensors.metrology import findings as FD
-from simsensors.metrology.study import (EXPERIMENTS, QUICK_CONFIGS, QUICK_PRESETS, RESULT_COLUMNS, StudyConfig, discover_experiments,
-                                        read_results, run_thesis_study)
+from simsensors.studies.thesis import findings as FD
+from simsensors.studies.thesis import (EXPERIMENTS, QUICK_CONFIGS, QUICK_PRESETS, RESULT_COLUMNS, StudyConfig, discover_experiments,
+                                       read_results, run_thesis_study)
 from simsensors.sensors.ideal import IdealParams, IdealSensor
 
 SMALL = {"width": 200, "height": 150, "fov_x_deg": 60.0}
@@ -269,7 +269,8 @@ def test_probing_leaves_out_a_limb_ring_that_reads_the_background(perturbed, tmp
     # without the crop the same points give a fit that is nowhere near the sphere
     from simsensors.metrology.iso import sphere_probing
     from simsensors.sensors import make_sensor
-    from simsensors.metrology.study import _load_unit_scene, plan_units, _sphere_truths
+    from simsensors.studies.thesis.measure import _sphere_truths
+    from simsensors.studies.thesis.plan import _load_unit_scene, plan_units
     units, _, _ = plan_units([perturbed], cfg, scenes=scenes)
     scene = _load_unit_scene(units[0])
     fr = make_sensor(perturbed, **cfg.sensor_params["perturbed"]).capture(scene, seed=0)
@@ -494,7 +495,7 @@ def test_segmentation_rois_as_the_thesis_did(tmp_path):
                             progress=False) == 0
     rows = read_results(tmp_path / "pedal_colour" / "results.csv")
     assert {r["roi"] for r in rows} == {"colour"} and values(rows, "E_m", pipeline="true_poses")[0] < 0.5
-    from simsensors.metrology.study import _sensor_kwargs
+    from simsensors.studies.thesis.run import _sensor_kwargs
     assert _sensor_kwargs("d415", cfg, "board") == {"align_to_rgb": True}
     assert _sensor_kwargs("d415", cfg, "pedal") == {}                     # "segment" cuts the pedal by height
     assert _sensor_kwargs("oak_d_lite", StudyConfig(roi="colour")) == {"align_to_rgb": True}
@@ -507,7 +508,7 @@ def test_segmentation_rois_as_the_thesis_did(tmp_path):
 
 
 def test_wall_takes_the_board_shots_mask_under_segmentation(tmp_path):
-    from simsensors.metrology.study import plan_units
+    from simsensors.studies.thesis.plan import plan_units
     """The thesis segmented each wall shot with the mask of the board shot at the same distance and angle
     (its section 4.5): a wall is uniform, so segmenting it alone takes whatever the search window holds."""
     scenes = tiny_scenes(pedal=False)
@@ -575,7 +576,7 @@ def test_plane_depth_roi_follows_the_measured_depth(perturbed, tmp_path, monkeyp
     # flying pixels on the outline (0.3 m behind) are neither in the depth band, which is read off the board's
     # interior, nor in the truth ROI, which leaves the one-pixel outline out (PLANE_TRUTH_OUTLINE_PX); with
     # the outline kept they pull the fit
-    import simsensors.metrology.study as S
+    import simsensors.studies.thesis.measure as S
     cfg = StudyConfig(sensor_params={"perturbed": {**SMALL, "edge_far_m": 0.3}}, figures=False)
     for roi in ("truth", "depth"):
         assert run_thesis_study(tmp_path / roi, sensors=[perturbed], scenes=scenes,
@@ -608,7 +609,7 @@ def test_sphere_depth_roi_keeps_a_distorted_rim(perturbed, tmp_path):
 
 def test_cli_roi_option_reaches_the_study(monkeypatch, tmp_path):
     """``--roi`` picks the ROI method of the thesis study; an unknown method is refused by the parser."""
-    import simsensors.metrology.study as S
+    import simsensors.studies.thesis as S
     seen = {}
 
     def fake_run(out, quick=False, sensors=None, jobs=1, config=None, **kw):
@@ -629,7 +630,7 @@ def test_cli_experiments_option_reaches_the_study(monkeypatch, tmp_path, capsys)
     """``--experiments`` limits the thesis study to those experiments (in the study's order); an empty list,
     an unknown name, or the option on a mode that runs nothing is refused with exit code 2 before anything
     runs."""
-    import simsensors.metrology.study as S
+    import simsensors.studies.thesis as S
     seen = {}
 
     def fake_run(out, quick=False, sensors=None, jobs=1, config=None, **kw):
@@ -657,7 +658,7 @@ def test_cli_experiments_option_reaches_the_study(monkeypatch, tmp_path, capsys)
 def test_cli_param_overrides_reach_the_study_and_the_report(monkeypatch, tmp_path, capsys):
     """``--param SENSOR.KEY=VALUE`` sets a sensor parameter for the whole study; bad items are refused with
     exit code 2 before anything runs; the report states the overrides."""
-    import simsensors.metrology.study as S
+    import simsensors.studies.thesis as S
     seen = {}
 
     def fake_run(out, quick=False, sensors=None, jobs=1, config=None, **kw):
@@ -680,7 +681,7 @@ def test_cli_param_overrides_reach_the_study_and_the_report(monkeypatch, tmp_pat
     assert cli_main(["study", "thesis", "--report-only", "--param", "d415.spp=4", "--out", str(tmp_path / "p")]) == 2
     assert "report-only" in capsys.readouterr().err
     # the report of a study run with overrides says so
-    from simsensors.metrology.report import _overrides_text
+    from simsensors.studies.thesis.report import _overrides_text
     assert _overrides_text({"d415": {"dot_pitch_deg": 0.4}}) == "overrides: d415.dot_pitch_deg=0.4"
     assert "no overrides" in _overrides_text({})
 
@@ -716,7 +717,7 @@ def test_killing_a_parallel_study_stops_its_workers(tmp_path):
 import sys
 sys.path.insert(0, {str(Path(__file__).parent)!r})
 from test_study import tiny_scenes, tiny_config
-from simsensors.metrology.study import run_thesis_study
+from simsensors.studies.thesis import run_thesis_study
 scenes = tiny_scenes()
 pedal = [s for s in scenes if s["name"] == "tiny_pedal"][0]
 pedal["trajectory"]["n_poses"] = 400          # minutes of work for one worker
@@ -782,7 +783,7 @@ def test_repeats_capture_every_configuration_with_its_own_seed(perturbed, tmp_pa
     """``repeats=2``: every unit runs twice, with the seeds 0 and REPEAT_SEED_STEP (the pedal's frame seeds
     included); repeat 0 is the single-repeat study bit for bit (same parts, reused on resume); the tables and
     findings use the mean; findings.csv and the report give the status on each repeat alone."""
-    from simsensors.metrology.study import REPEAT_SEED_STEP, _fingerprint, plan_units
+    from simsensors.studies.thesis.plan import REPEAT_SEED_STEP, _fingerprint, plan_units
     scenes = [tiny_scenes()[1], tiny_scenes()[4]]                 # board and pedal
     params = {"perturbed": {**SMALL, "noise_m": 0.002}}
     one = tmp_path / "one"
@@ -818,7 +819,7 @@ def test_repeats_capture_every_configuration_with_its_own_seed(perturbed, tmp_pa
     html_text = (two / "report.html").read_text()
     assert "on each repeat alone" in html_text and "2 capture(s) per configuration" in html_text
     # figures that draw a unit's own point data use the first capture of each configuration
-    from simsensors.metrology import report as RP
+    from simsensors.studies.thesis import report as RP
     assert RP._FIRST_SEED["seed"] == 0
     pedal_rows = [r for r in r2 if r["metric"] == "E_m" and r["pipeline"] == "thesis"]
     got = {r["seed"]: RP._npz(two / "parts", r) for r in pedal_rows}
@@ -872,7 +873,7 @@ def test_findings_count_every_repeat_and_average_the_pedal():
 def test_every_shot_captures_with_its_own_seed(perturbed, tmp_path, monkeypatch):
     """The shots of a study draw independent noise: each captures with capture_seed(study seed, scene name);
     presets share it, repeats change it, the pedal's frames count up from it."""
-    from simsensors.metrology.study import REPEAT_SEED_STEP, capture_seed
+    from simsensors.studies.thesis.plan import REPEAT_SEED_STEP, capture_seed
     names = ["tiny_board", "tiny_wall", "tiny_pedal", "thesis_board_wood_500mm_0deg"]
     seeds = [capture_seed(0, n) for n in names]
     assert len(set(seeds)) == len(names) and seeds == [capture_seed(0, n) for n in names]

@@ -342,7 +342,7 @@ def test_frame_has_intensity_confidence_and_meta():
 # ------------------------------------------------------------------------------------------ study scenes
 @pytest.mark.slow
 def test_study_iron_spheres_distort_wood_spheres_do_not():
-    from simsensors.metrology import study as S
+    from simsensors.studies.thesis import measure as S
     out = {}
     for st in ("iron", "wood"):
         name = f"thesis_spheres_{st}_500mm"

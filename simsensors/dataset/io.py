@@ -35,8 +35,12 @@ from pathlib import Path
 
 import numpy as np
 
+from .._optional import cv2
 from ..frame import Frame, Truth
+from ..provenance import code_fingerprint, package_version
 from ..scene.camera import Intrinsics
+from ..scene.loading import scene_from_dict
+from ..sensors.base import check_seed
 
 __all__ = ["DEPTH_SCALE_M", "DatasetError", "write_dataset", "open_dataset", "Dataset", "write_frame"]
 
@@ -51,13 +55,11 @@ class DatasetError(ValueError):
 
 
 def _imwrite16(path: Path, img: np.ndarray) -> None:
-    import cv2
     if not cv2.imwrite(str(path), np.ascontiguousarray(img.astype(np.uint16))):
         raise OSError(f"could not write {path}")
 
 
 def _imread16(path: Path) -> np.ndarray:
-    import cv2
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise DatasetError(f"cannot read {path}")
@@ -170,7 +172,8 @@ def write_dataset(scene, sensor, out_dir, frames: int = 1, seed: int = 0, progre
     Re-running with the same arguments resumes: complete frames are skipped (in a stream they are
     captured again, unwritten, to rebuild the filter state, up to the last missing frame, so a resumed
     stream equals an uninterrupted one). Running into a directory that holds a different dataset, or frames
-    written by another simsensors version, or into a path that is a file, raises :class:`DatasetError`
+    written by another simsensors version or by other code (the manifest's ``code_fingerprint``,
+    :func:`simsensors.provenance.code_fingerprint`), or into a path that is a file, raises :class:`DatasetError`
     before anything is written; so does an output that cannot be written. A new dataset whose first frame
     fails (a bad pose, a render error, an interrupt) is removed again, so the corrected command can run into
     the same directory; a manifest without any complete frame counts as such a failed start.
@@ -179,8 +182,6 @@ def write_dataset(scene, sensor, out_dir, frames: int = 1, seed: int = 0, progre
     -------
     dict with ``written`` and ``skipped`` frame counts.
     """
-    from .. import __version__
-    from ..sensors.base import check_seed
     out = Path(out_dir)
     if isinstance(frames, (bool, np.bool_)) or not isinstance(frames, (int, np.integer)):
         raise DatasetError(f"frames must be a whole number >= 1, got {frames!r} ({type(frames).__name__})")
@@ -195,7 +196,7 @@ def write_dataset(scene, sensor, out_dir, frames: int = 1, seed: int = 0, progre
     if scene.trajectory and frames > len(scene.trajectory):
         raise DatasetError(f"scene {scene.name!r} has {len(scene.trajectory)} trajectory poses, "
                            f"asked for {frames} frames")
-    manifest = {"format": FORMAT, "package_version": __version__, "scene_name": scene.name,
+    manifest = {"format": FORMAT, "package_version": package_version(), "code_fingerprint": code_fingerprint(), "scene_name": scene.name,
                 "scene_source": scene.source, "scene": scene.to_dict(), "truth": scene.truth,
                 "sensor": sensor.describe(), "seed": int(seed), "frame_seeds": [int(seed) + i for i in range(frames)],
                 "frames": int(frames), "stream": bool(stream), "depth_png_scale_m": DEPTH_SCALE_M,
@@ -234,6 +235,10 @@ def write_dataset(scene, sensor, out_dir, frames: int = 1, seed: int = 0, progre
                 raise DatasetError(f"{out} holds frames written by simsensors {old.get('package_version')}, this "
                                    f"is {manifest['package_version']}: frames of two versions would mix; choose "
                                    f"another --out")
+            if old.get("code_fingerprint") != manifest["code_fingerprint"]:
+                raise DatasetError(f"{out} holds frames written by other simsensors code (code fingerprint "
+                                   f"{old.get('code_fingerprint')}, this is {manifest['code_fingerprint']}): frames "
+                                   f"of two codes would mix; choose another --out")
             fresh = False
             if old.get("frames", 0) > manifest["frames"]:
                 manifest["frames"] = old["frames"]
@@ -354,7 +359,6 @@ class Dataset:
 
     @property
     def scene(self):
-        from ..scene.loading import scene_from_dict
         return scene_from_dict(self.manifest["scene"], source=f"{self.path}/manifest.json")
 
 

@@ -4,7 +4,8 @@
   RANSAC planarity, selection by a planarity threshold).
 * :func:`fusion_v1` - a reconstruction of the earlier, strict FusionV1 (for comparison).
 * :mod:`simsensors.fusion.planarity` - the vectorised per-point planarity measure.
-* :mod:`simsensors.fusion.study` - ``simsensors study pepper`` (imported on demand).
+
+The Pepper study that uses them is an application: :mod:`simsensors.studies.pepper`.
 """
 from .fusion import (Alignment, FusionResult, FusionV1Params, FusionV2Params, Source, estimate_similarity,
                      fusion_v1, fusion_v2, register_depth, select_sources, uniform_sample)

@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..frame import Frame, Invalid, Truth
-from ..geometry import backproject, invert_transform, pixel_rays_cam, register_depth
+from ..geometry import backproject, invert_transform, pixel_rays_cam, register_depth, rigid_transform_problem
 from ..metrology.registration import Similarity, scaled_icp, similarity_from_correspondences
 from ..scene.camera import Intrinsics
 from .planarity import PlanarityParams, planarity_grid
@@ -396,7 +396,6 @@ def _prepare(depth, mono, depth_intrinsics, mono_intrinsics, T_mono_depth):
     if T_mono_depth is None and Tw_d is not None and Tw_m is not None:
         T_mono_depth = invert_transform(Tw_m) @ Tw_d
     if T_mono_depth is not None:
-        from ..geometry import rigid_transform_problem
         why = rigid_transform_problem(T_mono_depth)
         if why:
             raise ValueError(f"T_mono_depth must be a rigid transform (mono camera from depth camera): {why}")

@@ -32,10 +32,12 @@ The query point itself is not counted among its neighbours. Points with fewer th
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
+from .._optional import open3d as o3d
 __all__ = ["PlanarityParams", "planarity_grid", "planarity_points", "spiral_pattern"]
 
 _MAX_FOOTPRINT_PX = 128  # cap on the pattern radius in pixels (r * f / z); beyond it the ball is undersampled
@@ -213,7 +215,6 @@ def _run_blocks(n: int, prm: PlanarityParams, seed: int, block) -> np.ndarray:
         share[s] = block(s, np.random.default_rng([int(seed), 1 + i]))
 
     if prm.threads > 1 and len(starts) > 1:
-        from concurrent.futures import ThreadPoolExecutor
         with ThreadPoolExecutor(prm.threads) as ex:
             list(ex.map(job, range(len(starts))))
     else:
@@ -328,8 +329,6 @@ def planarity_points(points, r_m: float, d_m: float, *, params: PlanarityParams 
     -------
     (N,) float32 in [0, 1]
     """
-    import open3d as o3d
-
     r, d = _check_rd(r_m, d_m)
     prm = params or PlanarityParams()
     seed = _check_seed(seed)

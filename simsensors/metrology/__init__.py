@@ -1,6 +1,7 @@
-"""Point-cloud metrology: fits, registration, the study's error measures, ISO-style
-characteristics and depth-estimation metrics, ROIs, multi-view fusion, and the thesis study runner
-with its findings and report. Pure numpy / scipy / Open3D; metres throughout (reports in mm).
+"""Point-cloud metrology, a library: fits, registration, the thesis' error measures, ISO-style characteristics,
+depth-estimation metrics, ROIs and multi-view fusion. NumPy / SciPy, with Open3D loaded only by the functions
+that use it; metres throughout. It imports no sensor, no renderer and no study (the thesis study that uses it
+is :mod:`simsensors.studies.thesis`).
 """
 
 from .depth_scores import BinnedRmse, DepthMetrics, depth_metrics, rmse_per_bin
@@ -37,10 +38,8 @@ from .measures import (
     sphere_radius_error,
     sphere_spacing_error,
 )
-from .findings import FINDINGS, Results, decision_guidance, evaluate_findings
 from .multiview import PIPELINES, evaluate_scan, open3d_fusion, thesis_fusion
 from .roi import ROI_METHODS, Roi, select_roi
-from .study import StudyConfig, read_results, run_thesis_study
 from .registration import (
     IcpResult,
     ScaledIcpResult,
@@ -97,7 +96,7 @@ __all__ = [
     "sphere_spacing_deviations",
     "flatness",
     "flatness_fit",
-    # ROIs, multi-view fusion, the thesis study
+    # ROIs, multi-view fusion
     "ROI_METHODS",
     "Roi",
     "select_roi",
@@ -105,13 +104,6 @@ __all__ = [
     "thesis_fusion",
     "open3d_fusion",
     "evaluate_scan",
-    "StudyConfig",
-    "run_thesis_study",
-    "read_results",
-    "Results",
-    "FINDINGS",
-    "evaluate_findings",
-    "decision_guidance",
     # depth metrics
     "DepthMetrics",
     "BinnedRmse",

@@ -11,9 +11,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import open3d as o3d
 from scipy.spatial import cKDTree
 
+from .._optional import open3d as o3d
 from .fits import (
     PlaneFit,
     SphereFit,

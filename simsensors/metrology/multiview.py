@@ -45,8 +45,10 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+
 from scipy.spatial import cKDTree
 
+from .._optional import open3d as o3d
 from .fits import _as_points, _check_positive, _check_rng
 from .measures import DistanceStats, point_to_mesh_distance, sample_mesh_surface
 from .registration import apply_transform, icp
@@ -127,8 +129,6 @@ def primitives_mesh(primitives, sphere_resolution: int = 40):
             v = np.asarray(p.vertices_m, dtype=np.float64) @ p.to_world[:3, :3].T + p.to_world[:3, 3]
             f = np.asarray(p.faces, dtype=np.int64)
         elif p.shape == "sphere":
-            import open3d as o3d
-
             s = o3d.geometry.TriangleMesh.create_sphere(radius=float(p.radius_m), resolution=sphere_resolution)
             v = np.asarray(s.vertices) + np.asarray(p.centre_m, dtype=np.float64)
             f = np.asarray(s.triangles, dtype=np.int64)
@@ -195,8 +195,6 @@ def frame_cloud(frame, roi_mask, max_depth_m: float | None = None, crop: float |
 
 
 def _o3d_cloud(points, voxel_m: float, normals_radius_m: float | None = None):
-    import open3d as o3d
-
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64)))
     if voxel_m > 0:
         pc = pc.voxel_down_sample(voxel_m)
@@ -358,8 +356,6 @@ def thesis_fusion(
 
 def _multiway_poses(clouds, voxel_m: float, loop_steps=(5,)):
     """Pose graph over odometry and loop edges, optimised by Open3D; returns (poses, odometry fitness)."""
-    import open3d as o3d
-
     reg = o3d.pipelines.registration
     pcs = [_o3d_cloud(p, voxel_m, normals_radius_m=3.0 * voxel_m) for p, _ in clouds]
     n = len(pcs)
@@ -440,8 +436,6 @@ def open3d_fusion(
     -------
     FusionResult
     """
-    import open3d as o3d
-
     t0 = time.perf_counter()
     frames = list(frames)
     masks = [np.asarray(m, dtype=bool) for m in roi_masks]
@@ -576,8 +570,6 @@ def evaluate_scan(
     gates = [_check_positive(g, "gates_m entry") for g in gates_m]
     if not gates:
         raise ValueError("gates_m must hold one or more positive distances, got none")
-    import open3d as o3d
-
     samples, normals = sample_mesh_surface(mesh_vertices, mesh_faces, n_samples, rng)
     target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(samples))
     target.normals = o3d.utility.Vector3dVector(normals)

@@ -17,9 +17,10 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-import open3d as o3d
 from scipy.spatial import cKDTree
 
+from .._optional import open3d as o3d
+from ..geometry import rigid_transform_problem
 from .fits import _as_points, _check_count, _check_positive
 
 __all__ = [
@@ -32,8 +33,12 @@ __all__ = [
     "apply_transform",
 ]
 
-_reg = o3d.pipelines.registration
 _ICP_METHODS = ("point_to_plane", "point_to_point")
+
+
+def _reg():
+    """Open3D's registration module (Open3D loads on first use)."""
+    return o3d.pipelines.registration
 
 
 # --------------------------------------------------------------------------- helpers
@@ -56,7 +61,6 @@ def _check_transform(T, name: str = "init") -> np.ndarray:
 def _check_rigid(T, name: str = "init") -> np.ndarray:
     """``T`` (None: identity) as a rigid transform; a scale, shear or reflection is refused (ICP composes
     its updates onto it, so it would stay in the 'rigid' result)."""
-    from ..geometry import rigid_transform_problem
     arr = _check_transform(T, name)
     why = rigid_transform_problem(arr)
     if why:
@@ -179,13 +183,13 @@ def icp(
         if not tgt.has_normals():
             tgt = o3d.geometry.PointCloud(tgt)  # do not modify the caller's cloud
             tgt.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(_check_count(normal_knn, "normal_knn", 3)))
-        estimation = _reg.TransformationEstimationPointToPlane()
+        estimation = _reg().TransformationEstimationPointToPlane()
     else:
-        estimation = _reg.TransformationEstimationPointToPoint(with_scaling=False)
+        estimation = _reg().TransformationEstimationPointToPoint(with_scaling=False)
 
     def run(T, iters):
-        crit = _reg.ICPConvergenceCriteria(relative_fitness=tol, relative_rmse=tol, max_iteration=iters)
-        return _reg.registration_icp(src, tgt, max_corr, T, estimation, crit)
+        crit = _reg().ICPConvergenceCriteria(relative_fitness=tol, relative_rmse=tol, max_iteration=iters)
+        return _reg().registration_icp(src, tgt, max_corr, T, estimation, crit)
 
     res = run(T0, n_iter)
     probe = run(res.transformation, 1)

@@ -28,6 +28,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._optional import cv2
+from .fits import fit_plane_ransac
+
 __all__ = [
     "ROI_METHODS",
     "Roi",
@@ -157,7 +160,6 @@ def plane_rectangle_mask(frame, centre_world, axis_u_world, axis_v_world, half_s
 
 def grow_mask(mask: np.ndarray, pixels: int) -> np.ndarray:
     """Dilate ``mask`` by ``pixels`` (elliptic structuring element)."""
-    import cv2
 
     k = max(0, int(pixels))
     if k == 0:
@@ -172,7 +174,6 @@ def ring_mask(mask: np.ndarray, inner_px: int, outer_px: int) -> np.ndarray:
 
 
 def _components(mask: np.ndarray):
-    import cv2
 
     n, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
     return n, labels
@@ -300,7 +301,6 @@ def segment_above_support(
     ring around the object), oriented towards the camera. Returns an empty mask when the support has
     too few points.
     """
-    from .fits import fit_plane_ransac
 
     rng = rng if rng is not None else np.random.default_rng(0)
     _, _, _, sp = _window_points(frame, support)
@@ -355,7 +355,6 @@ def _hsv(rgb: np.ndarray) -> np.ndarray:
 
     A float image is linear radiance of any scale: it is exposed as a camera would (its 99th percentile
     to full scale, highlights clipped) and display-encoded with a gamma of 1/2.2 (sRGB, approximately)."""
-    import cv2
 
     if np.asarray(rgb).dtype == np.uint8:
         x = np.asarray(rgb, dtype=np.float32) / 255.0
@@ -393,7 +392,6 @@ def segment_colour(
     -------
     (H, W) bool
     """
-    import cv2
 
     hsv = _hsv(rgb)
     ref = np.asarray(reference, dtype=bool)

@@ -29,6 +29,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.optimize import least_squares
+
+from .._optional import manifold3d as mf
 
 from .materials import get_material, list_materials
 from .objects import Primitive, SceneObject, _box_primitive, register_kind
@@ -95,7 +98,6 @@ def solve_holder_layout(heights_mm=HOLDER_HEIGHTS_MM, distances_mm=HOLDER_DISTAN
     Returns a JSON-serialisable dict with ``seats`` (x_mm, y_mm, z_mm per seat), ``pairs`` (table,
     layout and residual distance per pair), ``max_abs_residual_mm`` and ``rms_residual_mm``.
     """
-    from scipy.optimize import least_squares
 
     h = np.asarray(heights_mm, float)
     D = np.asarray(distances_mm, float)
@@ -323,7 +325,6 @@ def _cuboid_mesh(size, pocket, depth):
     """Cuboid with a centred pocket in its top face (model frame, z up, bottom at z = 0).
 
     Returns ``(vertices (V, 3), faces (F, 3), in_pocket (F,) bool)`` - faces of the pocket floor and walls."""
-    import manifold3d as mf
     sx, sy, sz = size
     w, l = pocket
     body = mf.Manifold.cube([sx, sy, sz], center=True).translate([0.0, 0.0, sz / 2])
@@ -495,7 +496,6 @@ _PEDAL_PARTS = ("enclosure", "knob", "hardware", "bore")
 def build_pedal(params: PedalParams = PedalParams()) -> PedalModel:
     """Build the pedal with CSG (manifold3d): hull-rounded enclosure, knobs with pointer grooves, foot
     switch (hex nut, bushing, plunger), LED bezel, jack nuts with bores. Deterministic."""
-    import manifold3d as mf
     P = params
     seg = int(P.segments)
     M = mf.Manifold

@@ -6,11 +6,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ..geometry import look_at, rigid_transform_problem
 from . import studies
 from .errors import SceneError
 from .fields import Table
 from .objects import ParseContext, object_class, object_kinds
-from .scene import LIGHT_KINDS, CameraPose, Light, Scene
+from .scene import LIGHT_FIELDS, LIGHT_KINDS, CameraPose, Light, Scene
 
 __all__ = ["load_scene", "scene_from_toml", "scene_from_dict", "list_scenes", "scenes_dir"]
 
@@ -137,15 +138,6 @@ def _objects(raw, ctx):
     return out
 
 
-#: the Light fields each kind uses (see ``_light_dicts`` in simsensors/render/mitsuba_backend.py)
-LIGHT_FIELDS = {
-    "constant": ("radiance", "nir_fraction"),
-    "point": ("position_m", "intensity_w_sr", "nir_fraction"),
-    "spot": ("position_m", "look_at_m", "intensity_w_sr", "cutoff_deg", "nir_fraction"),
-    "area": ("position_m", "look_at_m", "size_m", "radiance", "nir_fraction"),
-}
-
-
 def _is_default(v, d) -> bool:
     """Whether a raw TOML value equals the Light field default ``d`` (numbers only, no booleans)."""
     if isinstance(d, tuple):
@@ -192,7 +184,6 @@ def _lights(raw, source):
 
 def _check_pose(T: np.ndarray, i: int, source: str, tol: float = 1e-6) -> None:
     """A camera pose must be a finite rigid transform: orthonormal rotation with det +1, last row 0 0 0 1."""
-    from ..geometry import rigid_transform_problem
     why = rigid_transform_problem(T, tol)
     if why:
         raise SceneError(f"pose {i}: {why}", source, "trajectory", "poses_T_world_cam")
@@ -219,7 +210,6 @@ def _trajectory(raw, source):
             _check_pose(T, i, source)
         out = tuple(arr)
     else:
-        from ..geometry import look_at
         kind = t.string("kind", choices=("arc",))
         centre = np.asarray(t.vector("centre_m"))
         radius = t.number("radius_m", positive=True)

@@ -20,6 +20,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from .._optional import trimesh
 from ..geometry import rotation_xyz_deg
 from .errors import SceneError
 from .fields import Table
@@ -289,7 +290,6 @@ class Mesh(SceneObject):
     def _load(self):
         cache = self.__dict__["_cache"]
         if "mesh" not in cache:
-            import trimesh
             p = Path(self.path)
             if not p.is_file():
                 raise ValueError(f"mesh file not found: {self.path}")

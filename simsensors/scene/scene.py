@@ -27,6 +27,13 @@ class CameraPose:
 
 
 LIGHT_KINDS = ("constant", "point", "spot", "area")
+#: the Light fields each kind uses (see ``_light_dicts`` in simsensors/render/mitsuba_backend.py)
+LIGHT_FIELDS = {
+    "constant": ("radiance", "nir_fraction"),
+    "point": ("position_m", "intensity_w_sr", "nir_fraction"),
+    "spot": ("position_m", "look_at_m", "intensity_w_sr", "cutoff_deg", "nir_fraction"),
+    "area": ("position_m", "look_at_m", "size_m", "radiance", "nir_fraction"),
+}
 
 
 @dataclass(frozen=True)
@@ -134,6 +141,5 @@ class Scene:
 
 def _light_dict(light) -> dict:
     """A light as its scene-file table: the kind and the fields that kind uses (the loader refuses others)."""
-    from .loading import LIGHT_FIELDS
     d = dataclasses.asdict(light)
     return {"kind": d["kind"], **{k: (list(d[k]) if isinstance(d[k], tuple) else d[k]) for k in LIGHT_FIELDS[d["kind"]]}}

@@ -7,7 +7,7 @@ import json
 import pytest
 
 from simsensors.cli import main
-from simsensors.metrology.compare import KEY, compare_studies, write_comparison
+from simsensors.studies.compare import KEY, compare_studies, write_comparison
 
 FCOLS = ("id", "item", "claim", "criterion", "status", "evidence", "per_repeat", "repeat_seeds")
 

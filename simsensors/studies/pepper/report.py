@@ -9,10 +9,16 @@ from __future__ import annotations
 
 import html
 import json
-import math
 from pathlib import Path
 
 import numpy as np
+
+from ..common import finite, format_number, pyplot, save_figure
+
+
+def _save(fig, fig_dir: Path, name: str) -> str:
+    save_figure(fig, fig_dir, name, dpi=100)
+    return f"figures/{name}"
 
 __all__ = ["PUBLISHED", "METHOD_LABELS", "pattern_checks", "write_report"]
 
@@ -52,23 +58,6 @@ _COLOURS = {"pepper": "#d62728", "monocular": "#1f77b4", "fusion_v1": "#ff7f0e",
             "xtion": "#9467bd", "d415": "#8c564b", "pepper_xtion": "#d62728"}
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _finite(v) -> bool:
-    return v is not None and isinstance(v, (int, float, np.floating)) and math.isfinite(float(v))
-
-
-def _num(v, nd=1) -> str:
-    return f"{float(v):.{nd}f}" if _finite(v) else "-"
-
-
 # --------------------------------------------------------------------------- pattern checks
 
 
@@ -79,7 +68,7 @@ def pattern_checks(table: dict, distances) -> list[dict]:
     """
     def v(method, metric, d):
         x = table.get((method, metric, d))
-        return float(x) if _finite(x) else float("nan")
+        return float(x) if finite(x) else float("nan")
 
     checks = []
 
@@ -90,49 +79,40 @@ def pattern_checks(table: dict, distances) -> list[dict]:
         checks.append({"name": name, "rule": rule, "ok": ok, "detail": detail or "no distance applies"})
 
     add("FusionV2 keeps the monocular density", "FusionV2 density >= 99 % at every distance",
-        [(d, v("fusion_v2", "density_pct", d) >= 99.0, f"{_num(v('fusion_v2', 'density_pct', d))} %")
+        [(d, v("fusion_v2", "density_pct", d) >= 99.0, f"{format_number(v('fusion_v2', 'density_pct', d))} %")
          for d in distances])
     rows = []
     for d in distances:
         p, m, f2 = (v(k, "distance_rmse_mm", d) for k in ("pepper", "monocular", "fusion_v2"))
         applies = m - p > 50.0
         rows.append((d, (f2 <= p + 0.5 * (m - p)) if applies else None,
-                     f"V2 {_num(f2)} vs Pepper {_num(p)}, mono {_num(m)} mm"))
+                     f"V2 {format_number(f2)} vs Pepper {format_number(p)}, mono {format_number(m)} mm"))
     add("FusionV2 keeps Pepper's distance accuracy",
         "FusionV2 distance RMSE <= Pepper + half of the monocular excess, wherever the monocular map is "
         "more than 50 mm worse than Pepper", rows)
     add("FusionV1 inherits the monocular scale error",
         "FusionV1 distance RMSE within 10 % of the monocular one at every distance",
         [(d, abs(v("fusion_v1", "distance_rmse_mm", d) / v("monocular", "distance_rmse_mm", d) - 1) <= 0.10,
-          f"V1 {_num(v('fusion_v1', 'distance_rmse_mm', d))} vs mono {_num(v('monocular', 'distance_rmse_mm', d))} mm")
+          f"V1 {format_number(v('fusion_v1', 'distance_rmse_mm', d))} vs mono {format_number(v('monocular', 'distance_rmse_mm', d))} mm")
          for d in distances])
     add("FusionV1 has low density", "FusionV1 density < 50 % at every distance",
-        [(d, v("fusion_v1", "density_pct", d) < 50.0, f"{_num(v('fusion_v1', 'density_pct', d))} %")
+        [(d, v("fusion_v1", "density_pct", d) < 50.0, f"{format_number(v('fusion_v1', 'density_pct', d))} %")
          for d in distances])
     add("Pepper density about a quarter", "Pepper density between 20 and 26 % at every distance",
-        [(d, 20.0 <= v("pepper", "density_pct", d) <= 26.0, f"{_num(v('pepper', 'density_pct', d))} %")
+        [(d, 20.0 <= v("pepper", "density_pct", d) <= 26.0, f"{format_number(v('pepper', 'density_pct', d))} %")
          for d in distances])
     near, far = min(distances), max(distances)
     pn, pf = v("pepper", "planarity_rmse_mm", near), v("pepper", "planarity_rmse_mm", far)
     add("Pepper planarity worsens with distance", f"Pepper planarity at {far:.1f} m > 3 x that at {near:.1f} m",
-        [(far, (pf > 3 * pn) if far > near else None, f"{_num(pf)} vs {_num(pn)} mm")])
+        [(far, (pf > 3 * pn) if far > near else None, f"{format_number(pf)} vs {format_number(pn)} mm")])
     return checks
 
 
 # --------------------------------------------------------------------------- figures
 
 
-def _save(fig, fig_dir: Path, name: str) -> str:
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    tmp = fig_dir / f".{name}.tmp.png"
-    fig.savefig(tmp, dpi=100, bbox_inches="tight")
-    tmp.replace(fig_dir / name)
-    _plt().close(fig)
-    return f"figures/{name}"
-
-
 def fig_metrics(table, distances, fig_dir) -> str:
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
     for ax, (metric, label) in zip(axes, METRIC_LABELS.items()):
         for method, name in METHOD_LABELS.items():
@@ -154,7 +134,7 @@ def fig_metrics(table, distances, fig_dir) -> str:
 def fig_maps(pairs, fig_dir) -> str | None:
     if not pairs:
         return None
-    plt = _plt()
+    plt = pyplot()
     ds = sorted(pairs)
     pick = sorted({ds[0], ds[len(ds) // 2], ds[-1]})
     fig, axes = plt.subplots(len(pick), 5, figsize=(17, 2.9 * len(pick)), squeeze=False)
@@ -191,7 +171,7 @@ def fig_maps(pairs, fig_dir) -> str | None:
 def fig_inputs(input_rows, fig_dir) -> str | None:
     if not input_rows:
         return None
-    plt = _plt()
+    plt = pyplot()
     sensors = list(dict.fromkeys(r["depth_sensor"] for r in input_rows))
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
     for ax, metric in zip(axes, METRIC_LABELS):
@@ -225,7 +205,7 @@ def _sweep_means(sweep_rows):
         for val in vals:
             def mean(metric):
                 xs = [r["value"] for r in sweep_rows if r["parameter"] == p and r["parameter_value"] == val
-                      and r["metric"] == metric and _finite(r["value"])]
+                      and r["metric"] == metric and finite(r["value"])]
                 return float(np.mean(xs)) if xs else float("nan")
             lines.append((val, mean("planarity_rmse_mm"), mean("distance_rmse_mm"), mean("density_pct"),
                           mean("mono_share_pct")))
@@ -236,7 +216,7 @@ def _sweep_means(sweep_rows):
 def fig_sweep(sweep_rows, table, distances, fig_dir) -> str | None:
     if not sweep_rows:
         return None
-    plt = _plt()
+    plt = pyplot()
     means = _sweep_means(sweep_rows)
     fig, axes = plt.subplots(2, len(means), figsize=(5 * len(means), 8), squeeze=False,
                              gridspec_kw={"height_ratios": [1.4, 1]})
@@ -295,8 +275,8 @@ def _table_html(metric, table, distances) -> str:
     for d in distances:
         cells = []
         for m in METHOD_LABELS:
-            cells.append(f"<td>{_num(table.get((m, metric, d)), nd)}</td>")
-            cells.append(f"<td class='pub'>{_num(PUBLISHED[metric][m].get(d), nd)}</td>")
+            cells.append(f"<td>{format_number(table.get((m, metric, d)), nd)}</td>")
+            cells.append(f"<td class='pub'>{format_number(PUBLISHED[metric][m].get(d), nd)}</td>")
         body.append(f"<tr><td>{d:.1f}</td>{''.join(cells)}</tr>")
     return f"<h3>{html.escape(METRIC_LABELS[metric])}</h3><table>{head}{''.join(body)}</table>"
 
@@ -326,9 +306,9 @@ def _inputs_html(input_rows) -> str:
             f"<th>{s}<br>alone</th><th>{s}<br>FusionV1</th><th>{s}<br>FusionV2</th>" for s in sensors) + "</tr>"
         body = []
         for d in ds:
-            cells = [f"<td>{_num(idx.get((sensors[0], 'monocular', metric, d)))}</td>"]
+            cells = [f"<td>{format_number(idx.get((sensors[0], 'monocular', metric, d)))}</td>"]
             for s in sensors:
-                cells += [f"<td>{_num(idx.get((s, m, metric, d)))}</td>" for m in ("depth", "fusion_v1", "fusion_v2")]
+                cells += [f"<td>{format_number(idx.get((s, m, metric, d)))}</td>" for m in ("depth", "fusion_v1", "fusion_v2")]
             body.append(f"<tr><td>{d:.1f}</td>{''.join(cells)}</tr>")
         out.append(f"<h4>{html.escape(METRIC_LABELS[metric])}</h4><table>{head}{''.join(body)}</table>")
     return "".join(out)
@@ -342,8 +322,8 @@ def _sweep_html(sweep_rows) -> str:
            "<th>RMSE to true plane (mm)</th><th>density (%)</th><th>monocular share (%)</th></tr>"]
     for p, lines in means.items():
         for val, pl, dist, dens, share in lines:
-            out.append(f"<tr><td class='l'>{html.escape(p)}</td><td>{val:g}</td><td>{_num(pl)}</td><td>{_num(dist)}</td>"
-                       f"<td>{_num(dens)}</td><td>{_num(share)}</td></tr>")
+            out.append(f"<tr><td class='l'>{html.escape(p)}</td><td>{val:g}</td><td>{format_number(pl)}</td><td>{format_number(dist)}</td>"
+                       f"<td>{format_number(dens)}</td><td>{format_number(share)}</td></tr>")
     out.append("</table><p class='small'>Means over the distances of the run; one parameter varied at a time, "
                "the others at their defaults; per-distance values in <code>sweep.csv</code>.</p>")
     return "".join(out)
@@ -390,11 +370,11 @@ def write_report(out, rows, input_rows=(), sweep_rows=(), pairs=None, run_info=N
         sh = info.get("v2_source_share_board", {})
         tm = info.get("timings_s", {})
         detail_rows.append(
-            f"<tr><td>{key}</td><td>{_num(al.get('scale'), 4)}</td><td>{_num(1e3 * np.linalg.norm(al.get('t_m', [np.nan] * 3)))}</td>"
-            f"<td>{_num(1e3 * al.get('pair_rmse_m', np.nan))}</td><td>{al.get('n_inliers', '-')}/{al.get('n_pairs', '-')}</td>"
-            f"<td>{_num(100 * sh.get('monocular', np.nan))}</td><td>{_num(100 * sh.get('depth', np.nan))}</td>"
-            f"<td>{_num(100 * sh.get('none', np.nan))}</td><td>{_num(info.get('v1_median_ratio'), 3)}</td>"
-            f"<td>{_num(tm.get('total'), 2)}</td></tr>")
+            f"<tr><td>{key}</td><td>{format_number(al.get('scale'), 4)}</td><td>{format_number(1e3 * np.linalg.norm(al.get('t_m', [np.nan] * 3)))}</td>"
+            f"<td>{format_number(1e3 * al.get('pair_rmse_m', np.nan))}</td><td>{al.get('n_inliers', '-')}/{al.get('n_pairs', '-')}</td>"
+            f"<td>{format_number(100 * sh.get('monocular', np.nan))}</td><td>{format_number(100 * sh.get('depth', np.nan))}</td>"
+            f"<td>{format_number(100 * sh.get('none', np.nan))}</td><td>{format_number(info.get('v1_median_ratio'), 3)}</td>"
+            f"<td>{format_number(tm.get('total'), 2)}</td></tr>")
     details = ("<table><tr><th>distance (m)</th><th>similarity scale</th><th>|t| (mm)</th><th>pair RMSE (mm)</th>"
                "<th>pairs kept</th><th>board from mono (%)</th><th>from Pepper (%)</th><th>empty (%)</th>"
                "<th>V1 median z_mono/z_Pepper</th><th>V2 time (s)</th></tr>" + "".join(detail_rows) + "</table>")
@@ -409,7 +389,7 @@ def write_report(out, rows, input_rows=(), sweep_rows=(), pairs=None, run_info=N
         f"<p class='small'>Depth sensor <code>{html.escape(str(cfg.get('depth_sensor', '')))}</code>, monocular "
         f"<code>{html.escape(str(cfg.get('mono_sensor', '')))}</code>, seed {cfg.get('seed', '')}, board segmentation "
         f"<code>{html.escape(str(cfg.get('segmentation', '')))}</code>, {'quick run, ' if run_info.get('quick') else ''}"
-        f"{len(distances)} distance(s), {_num(run_info.get('elapsed_s'), 0)} s. Published values: Bauer et al. 2019, "
+        f"{len(distances)} distance(s), {format_number(run_info.get('elapsed_s'), 0)} s. Published values: Bauer et al. 2019, "
         "IEEE Access 7, tables 1-3 (REFERENCE.md 4.1). All measures on the board pixels of the 640 x 480 colour "
         "grid.</p>",
         _sensor_notes(run_info.get("sensors", {})),
@@ -422,11 +402,11 @@ def write_report(out, rows, input_rows=(), sweep_rows=(), pairs=None, run_info=N
         "<h2>FusionV2 per distance</h2>", details, img("maps", "depth maps and FusionV2 sources"),
         "<h2>Methods and parameters</h2>",
         "<ul>"
-        f"<li>FusionV2: uniform sampling (voxel {_num(1e3 * v2p.get('sample_voxel_m', np.nan), 0)} mm) of the "
+        f"<li>FusionV2: uniform sampling (voxel {format_number(1e3 * v2p.get('sample_voxel_m', np.nan), 0)} mm) of the "
         "registered Pepper cloud and the monocular points at the same pixels; similarity (rotation, translation, "
         "scale) by a trimmed Umeyama fit on the pairs refined by scaled ICP; per-point planarity (radius "
-        f"r = {_num(1e3 * v2p.get('r_m', np.nan), 0)} mm, RANSAC plane, share within d = "
-        f"{_num(1e3 * v2p.get('d_m', np.nan), 0)} mm); monocular point where planarity &gt; Tp = "
+        f"r = {format_number(1e3 * v2p.get('r_m', np.nan), 0)} mm, RANSAC plane, share within d = "
+        f"{format_number(1e3 * v2p.get('d_m', np.nan), 0)} mm); monocular point where planarity &gt; Tp = "
         f"{v2p.get('Tp', '')}, else Pepper's point, else empty. The paper gives no values for r, d, Tp: these "
         "defaults are estimates (see the sweep below and <code>simsensors.fusion.fusion</code>).</li>"
         "<li>FusionV1: the paper describes it only by its outcome (strict filter, low density, monocular scale "

@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # Set up simsensors on a fresh Debian/Ubuntu machine and run the demo.
-#   bash scripts/setup.sh            # system libraries (if missing), .venv, package, demo render
-#   bash scripts/setup.sh --no-demo  # everything but the demo
+#   bash setup.sh            # system libraries (if missing), .venv, package, demo render
+#   bash setup.sh --no-demo  # everything but the demo
 set -euo pipefail
-cd "$(dirname "$0")/.."
+cd "$(dirname "$0")"
 want_demo=1
 [ "${1:-}" = "--no-demo" ] && want_demo=0
 

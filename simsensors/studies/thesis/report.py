@@ -24,28 +24,28 @@ from pathlib import Path
 
 import numpy as np
 
-from .iso import PROBING_SHELL_HALF_WIDTH
-from .findings import (NOT_AVAILABLE, NOT_REPRODUCED, PARTLY, REFERENCE_SENSOR, REPRODUCED, THESIS_SENSORS, Results,
-                       decision_guidance, evaluate_findings, evaluate_findings_per_repeat, label, repeat_summary)
+from ...metrology.iso import PROBING_SHELL_HALF_WIDTH
+from ..common import finite, pyplot, save_figure
+from .findings import (
+    NOT_AVAILABLE,
+    NOT_REPRODUCED,
+    PARTLY,
+    REFERENCE_SENSOR,
+    REPRODUCED,
+    THESIS_SENSORS,
+    Results,
+    decision_guidance,
+    evaluate_findings,
+    evaluate_findings_per_repeat,
+    label,
+    repeat_summary,
+)
 
 __all__ = ["write_report", "FIGURES"]
 
 _STATUS_CLASS = {REPRODUCED: "ok", PARTLY: "partly", NOT_REPRODUCED: "no", NOT_AVAILABLE: "na"}
 _PALETTE = ["#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22",
             "#7f7f7f"]
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _finite(v) -> bool:
-    return v is not None and isinstance(v, (int, float)) and math.isfinite(v)
 
 
 class _Style:
@@ -83,12 +83,7 @@ def _configs(res: Results, **filters):
 
 
 def _save(fig, fig_dir: Path, name: str) -> str:
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    path = fig_dir / name
-    tmp = fig_dir / f".{name}.tmp.png"
-    fig.savefig(tmp, dpi=90, bbox_inches="tight", pad_inches=0.1)  # long tick labels are not cut off
-    tmp.replace(path)
-    _plt().close(fig)
+    save_figure(fig, fig_dir, name, dpi=90, pad_inches=0.1)  # long tick labels are not cut off
     return name
 
 
@@ -117,7 +112,7 @@ LOG_FLOOR = 0.01
 
 def _line_panels(res, style, exp, metric, panel_key, panel_values, title_fmt, ylabel, name, fig_dir, logy=False,
                  extra_filter=None):
-    plt = _plt()
+    plt = pyplot()
     panel_values = [v for v in panel_values if res.select(experiment=exp, metric=metric, **{panel_key: v}).rows]
     if not panel_values:
         return None
@@ -151,7 +146,7 @@ def _line_panels(res, style, exp, metric, panel_key, panel_values, title_fmt, yl
 
 
 def fig_spheres(res, style, parts, fig_dir):
-    plt = _plt()
+    plt = pyplot()
     sets = res.unique("sphere_set", experiment="spheres")
     if not sets:
         return []
@@ -195,12 +190,12 @@ def fig_spheres(res, style, parts, fig_dir):
 
 
 def _bxp_panels(res, style, exp, fig_dir):
-    plt = _plt()
+    plt = pyplot()
     angles = res.unique("angle_deg", experiment=exp, metric="E_f_median")
     if not angles:
         return None
     cfgs = _configs(res, experiment=exp, metric="E_f_median")
-    dists = [d for d in res.unique("distance_mm", experiment=exp) if _finite(d)]
+    dists = [d for d in res.unique("distance_mm", experiment=exp) if finite(d)]
     fig, axes = plt.subplots(len(angles), 1, figsize=(max(7.0, 1.1 * len(dists) * max(1, len(cfgs)) * 0.45), 3.0 * len(angles)),
                              squeeze=False)
     width = 0.8 / max(1, len(cfgs))
@@ -210,7 +205,7 @@ def _bxp_panels(res, style, exp, fig_dir):
             for i, d in enumerate(dists):
                 sel = res.select(experiment=exp, sensor=s, preset=p, angle_deg=a, distance_mm=d)
                 q = {m: sel.mean(m) for m in ("E_f_p05", "E_f_q1", "E_f_median", "E_f_q3", "E_f_p95", "E_f")}
-                if not all(_finite(v) for v in q.values()):
+                if not all(finite(v) for v in q.values()):
                     continue
                 stats.append({"whislo": q["E_f_p05"], "q1": q["E_f_q1"], "med": q["E_f_median"], "q3": q["E_f_q3"],
                               "whishi": q["E_f_p95"], "mean": q["E_f"], "fliers": [], "label": ""})
@@ -267,7 +262,7 @@ def fig_plane(res, style, parts, fig_dir, exp):
 
 
 def _side_view(res, style, parts, fig_dir, exp):
-    plt = _plt()
+    plt = pyplot()
     rows = res.select(experiment=exp, metric="E_f").rows
     if not rows:
         return None
@@ -304,7 +299,7 @@ def _side_view(res, style, parts, fig_dir, exp):
 
 
 def fig_cuboid(res, style, parts, fig_dir):
-    plt = _plt()
+    plt = pyplot()
     if not res.select(experiment="cuboid").rows:
         return []
     out = []
@@ -381,7 +376,7 @@ def fig_cuboid(res, style, parts, fig_dir):
 
 
 def fig_pedal(res, style, parts, fig_dir):
-    plt = _plt()
+    plt = pyplot()
     rows = res.select(experiment="pedal", metric="E_m").rows
     if not rows:
         return []
@@ -445,7 +440,7 @@ def fig_pedal(res, style, parts, fig_dir):
 
 
 def fig_decisions(guidance, fig_dir):
-    plt = _plt()
+    plt = pyplot()
     out = []
     for kind in ("distance", "shape"):
         items = guidance.get(kind) or []
@@ -495,7 +490,7 @@ _FIRST_SEED = {"seed": None}
 
 def _npz(parts: Path, row: dict):
     sd = row.get("seed")
-    if _FIRST_SEED["seed"] is not None and _finite(sd) and sd != _FIRST_SEED["seed"]:
+    if _FIRST_SEED["seed"] is not None and finite(sd) and sd != _FIRST_SEED["seed"]:
         return None
     key = f"{row['experiment']}__{row['sensor']}__{row['preset']}__{row['scene']}"
     key = "".join(c if (c.isalnum() or c in "._-") else "_" for c in key)
@@ -519,7 +514,7 @@ def _e(x) -> str:
 
 
 def _num(v, nd=2) -> str:
-    if not _finite(v):
+    if not finite(v):
         return "&ndash;"
     if abs(v) >= 1000:
         return f"{v:.0f}"
@@ -537,7 +532,7 @@ def _pivot_table(res: Results, exp: str, metric: str, col_keys, title: str, nd: 
         if c not in cols:
             cols.append(c)
     try:
-        cols.sort(key=lambda c: tuple((x if _finite(x) else str(x)) if not isinstance(x, str) else x for x in c))
+        cols.sort(key=lambda c: tuple((x if finite(x) else str(x)) if not isinstance(x, str) else x for x in c))
     except TypeError:
         pass
     head = "".join(f"<th>{_e(' / '.join(_colfmt(k, v) for k, v in zip(col_keys, c)))}</th>" for c in cols)
@@ -554,9 +549,9 @@ def _pivot_table(res: Results, exp: str, metric: str, col_keys, title: str, nd: 
 
 
 def _colfmt(k, v) -> str:
-    if k == "distance_mm" and _finite(v):
+    if k == "distance_mm" and finite(v):
         return f"{v:.0f} mm"
-    if k == "angle_deg" and _finite(v):
+    if k == "angle_deg" and finite(v):
         return f"{v:.0f} deg"
     return str(v)
 
@@ -618,7 +613,7 @@ def write_report(out, rows, status=(), run_info=None) -> Path:
     out : path
         Study directory (with ``parts/``).
     rows : list of dict
-        Result rows (:func:`simsensors.metrology.study.read_results`).
+        Result rows (:func:`simsensors.studies.thesis.read_results`).
     status : list of dict
         Unit status records (``status.csv`` rows).
     run_info : dict, optional
@@ -634,7 +629,7 @@ def write_report(out, rows, status=(), run_info=None) -> Path:
     fig_dir.mkdir(parents=True, exist_ok=True)
     _NPZ_CACHE.clear()
     res = Results(rows)
-    seeds = [r.get("seed") for r in res.rows if _finite(r.get("seed"))]
+    seeds = [r.get("seed") for r in res.rows if finite(r.get("seed"))]
     _FIRST_SEED["seed"] = min(seeds) if seeds else None
     style = _Style(res)
     run_info = run_info or {}

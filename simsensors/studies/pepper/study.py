@@ -19,7 +19,7 @@
 
 3. writes ``results.csv`` (long format: method, distance_m, metric, value, unit, published, ...), the
    figures and ``report.html`` with the simulated tables beside the published ones
-   (:mod:`simsensors.fusion.report`), and ``study.json`` (parameters, alignments, timings);
+   (:mod:`simsensors.studies.pepper.report`), and ``study.json`` (parameters, alignments, timings);
 4. beyond the paper (skipped with ``quick``): the same fusion with the standalone ``xtion`` and the
    ``d415`` as the depth input (``inputs.csv``), and a one-at-a-time sweep of r, d and Tp showing how
    each moves planarity against distance accuracy (``sweep.csv``).
@@ -39,7 +39,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .fusion import FusionV1Params, FusionV2Params, Source, fusion_v1, fusion_v2
+from ...fusion import FusionV1Params, FusionV2Params, Source, fusion_v1, fusion_v2
+from ...geometry import backproject
+from ...metrology import fit_plane_ransac, planarity_rmse, plane_rmse_to_truth
+from ...scene import list_scenes, load_scene
+from ...sensors import list_sensors, make_sensor
+from ..common import json_default, write_csv
+from .report import PUBLISHED, write_report
 
 __all__ = ["PEPPER_DISTANCES_M", "QUICK_DISTANCES_M", "METHODS", "METRICS", "RESULT_COLUMNS", "SWEEP",
            "EXTRA_DEPTH_SENSORS", "StudyConfig", "Provider", "find_pepper_scenes", "missing_requirements",
@@ -112,24 +118,19 @@ class Provider:
     """Where scenes and captures come from (the built-in registry; tests substitute their own)."""
 
     def scene_names(self) -> list[str]:
-        from ..scene import list_scenes
         return list_scenes()
 
     def sensor_names(self) -> list[str]:
-        from ..sensors import list_sensors
         return list_sensors()
 
     def scene(self, name: str):
-        from ..scene import load_scene
         return load_scene(name)
 
     def capture(self, sensor: str, scene, seed: int):
-        from ..sensors import make_sensor
         return make_sensor(sensor).capture(scene, seed=seed)
 
     def describe(self, sensor: str) -> dict:
         """JSON-serialisable description of a sensor (name, preset, parameters) for the report."""
-        from ..sensors import make_sensor
         try:
             return make_sensor(sensor).describe()
         except Exception as e:  # noqa: BLE001 - a description is informative only
@@ -231,8 +232,6 @@ def segment_board_depth(depth_m, intrinsics, seed_uv, *, threshold_m: float = 0.
     """
     import cv2
 
-    from ..geometry import backproject
-    from ..metrology import fit_plane_ransac
 
     rng = np.random.default_rng(0) if rng is None else rng
     d = np.asarray(depth_m, dtype=np.float64)
@@ -273,8 +272,6 @@ def segment_board_depth(depth_m, intrinsics, seed_uv, *, threshold_m: float = 0.
 
 
 def _metrics(points: np.ndarray, valid_share: float, plane_cam, rng, trials: int) -> dict:
-    from ..metrology import planarity_rmse, plane_rmse_to_truth
-
     out = {"density_pct": 100.0 * valid_share, "n_points": int(points.shape[0])}
     if points.shape[0] >= 3:
         out["planarity_rmse_mm"] = 1e3 * planarity_rmse(points, trials, rng)
@@ -292,7 +289,6 @@ def measure_methods(scene, depth_frame, mono_frame, config: StudyConfig, *, mask
     dict with ``metrics`` ({method: {metric: value, "n_points": n}}), ``mask`` (H, W) bool, ``v1``,
     ``v2`` (FusionResult) and ``info`` (alignment, source shares, timings).
     """
-    from ..geometry import backproject
 
     rng = np.random.default_rng([config.seed, 7])
     v2 = v2 if v2 is not None else fusion_v2(depth_frame, mono_frame, params=config.fusion_v2)
@@ -367,12 +363,6 @@ def run_sweep(pairs: dict, config: StudyConfig, sweep: dict = SWEEP, progress=No
 # --------------------------------------------------------------------------- files
 
 
-def _write_csv(path: Path, rows, columns) -> None:
-    """One CSV writer for both studies (atomic, 6 significant digits): the thesis runner's."""
-    from ..metrology.study import _write_csv as write
-    write(path, rows, columns)
-
-
 def read_csv(path) -> list[dict]:
     """Rows of a study CSV with ``value``, ``distance_m``, ``published`` and ``parameter_value`` as floats."""
     out = []
@@ -383,14 +373,6 @@ def read_csv(path) -> list[dict]:
                     r[k] = float(r[k]) if r[k] not in ("", None) else None
             out.append(r)
     return out
-
-
-def _json_default(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    return str(o)
 
 
 # --------------------------------------------------------------------------- entry point
@@ -417,7 +399,6 @@ def run_pepper_study(out, quick: bool = False, *, config: StudyConfig | None = N
     int
         0 on success; 2 when a required sensor or scene is missing (nothing is written).
     """
-    from .report import PUBLISHED, write_report
 
     t_start = time.perf_counter()
     config = config or StudyConfig()
@@ -462,7 +443,7 @@ def run_pepper_study(out, quick: bool = False, *, config: StudyConfig | None = N
         say(f"{d:.1f} m: captured in {t1 - t0:.1f} s, fused and measured in {t2 - t1:.1f} s; FusionV2 "
             f"planarity {m2['planarity_rmse_mm']:.1f} mm, distance {m2['distance_rmse_mm']:.1f} mm, "
             f"density {m2['density_pct']:.1f} %")
-    _write_csv(out / "results.csv", rows, RESULT_COLUMNS)
+    write_csv(out / "results.csv", rows, RESULT_COLUMNS)
 
     input_rows = []
     if config.extra_inputs:
@@ -485,12 +466,12 @@ def run_pepper_study(out, quick: bool = False, *, config: StudyConfig | None = N
                                            "distance_m": d, "metric": metric, "value": m[metric], "unit": unit,
                                            "n_points": m["n_points"], "seed": config.seed})
             say(f"fused {sensor} with the monocular estimate at {len(pairs)} distances")
-        _write_csv(out / "inputs.csv", input_rows, INPUT_COLUMNS)
+        write_csv(out / "inputs.csv", input_rows, INPUT_COLUMNS)
 
     sweep_rows = []
     if config.sweep:
         sweep_rows = run_sweep(pairs, config, config.sweep_values or SWEEP, progress=say)
-        _write_csv(out / "sweep.csv", sweep_rows, SWEEP_COLUMNS)
+        write_csv(out / "sweep.csv", sweep_rows, SWEEP_COLUMNS)
 
     run_info = {"config": config.to_dict(), "quick": bool(quick), "distances_m": list(distances),
                 "sensors": {s: provider.describe(s) for s in dict.fromkeys(
@@ -501,7 +482,7 @@ def run_pepper_study(out, quick: bool = False, *, config: StudyConfig | None = N
         write_report(out, rows=rows, input_rows=input_rows, sweep_rows=sweep_rows, pairs=pairs, run_info=run_info)
     run_info["elapsed_s"] = time.perf_counter() - t_start
     tmp = out / ".study.json.tmp"
-    tmp.write_text(json.dumps(run_info, indent=2, default=_json_default), encoding="utf-8")
+    tmp.write_text(json.dumps(run_info, indent=2, default=json_default), encoding="utf-8")
     tmp.replace(out / "study.json")
     say(f"{len(rows)} result rows in {run_info['elapsed_s']:.0f} s; wrote {out / 'results.csv'}"
         + (f" and {out / 'report.html'}" if config.figures else ""))

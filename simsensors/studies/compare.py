@@ -1,5 +1,6 @@
-"""Two finished thesis studies side by side: which REFERENCE 4.2 findings changed status, with the evidence
-under each, and which result values moved.
+"""Two finished studies side by side: which findings of the thesis study changed status, with the evidence under
+each, and which result values moved. Two Pepper studies compare too (their result, input and sweep values; the
+Pepper study has no findings table).
 
 Typical uses: the truth-mask ROI against the thesis' own segmentation (``--roi segment``), a sensitivity run
 with ``--param`` against the default study, or the same study before and after a code change.
@@ -25,18 +26,22 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .study import _atomic_write_text
+from .common import atomic_write_text
 
-__all__ = ["KEY", "StudyComparison", "compare_studies", "write_comparison"]
+__all__ = ["KEY", "PEPPER_KEY", "StudyComparison", "compare_studies", "study_kind", "write_comparison"]
 
-#: Columns that identify one result value across two studies (a configuration and its metric).
+#: Columns that identify one result value across two thesis studies (a configuration and its metric).
 KEY = ("experiment", "sensor", "preset", "artefact", "material", "sphere_set", "pocket", "pipeline", "distance_mm",
        "angle_deg", "metric")
+#: The same for two Pepper studies: ``table`` names the file (``results``, ``inputs``, ``sweep``).
+PEPPER_KEY = ("table", "method", "depth_sensor", "parameter", "parameter_value", "distance_m", "metric")
+#: The Pepper study's value files.
+PEPPER_TABLES = ("results", "inputs", "sweep")
 #: Metrics that are run times, not results: never compared.
 TIMING = frozenset({"pipeline_time"})
 #: Run-configuration entries shown side by side (from each study's ``run.json``).
 CONFIG_KEYS = ("roi", "quick", "repeats", "seed", "sensor_params", "presets", "experiments", "pipelines")
-#: Finding statuses (:mod:`simsensors.metrology.findings`), in the order the counts are given.
+#: Finding statuses (:mod:`simsensors.studies.thesis.findings`), in the order the counts are given.
 STATUS_ORDER = ("reproduced", "partly reproduced", "not reproduced", "not available")
 _CSS_CLASS = {"reproduced": "reproduced", "partly reproduced": "partly", "not reproduced": "not"}
 
@@ -59,6 +64,8 @@ class StudyComparison:
     n_values: int = 0
     rel: float = 0.05
     abs_tol: float = 0.1
+    kind: str = "thesis"
+    key: tuple = KEY
 
     @property
     def changed(self) -> list:
@@ -109,7 +116,7 @@ def _checked(d: Path, rows: list, name: str, columns) -> list:
 
 
 def _read_run(d: Path) -> dict:
-    p = d / "run.json"
+    p = d / "run.json" if (d / "run.json").is_file() else d / "study.json"   # thesis, Pepper
     if not p.is_file():
         return {}
     try:
@@ -131,14 +138,14 @@ def _key_order(i: str):
     return (int(head) if head else 0, i)
 
 
-def _index(rows, metrics):
-    """Mean value per :data:`KEY` (several rows under one key, e.g. repeats, compare by their mean)."""
+def _index(rows, metrics, key=KEY):
+    """Mean value per ``key`` (several rows under one key, e.g. repeats, compare by their mean)."""
     acc = {}
     for r in rows:
         m = r.get("metric", "")
         if m in TIMING or (metrics and m not in metrics):
             continue
-        acc.setdefault(tuple(r.get(k, "") for k in KEY), []).append(_num(r.get("value")))
+        acc.setdefault(tuple(r.get(k, "") for k in key), []).append(_num(r.get("value")))
     out = {}
     for k, vs in acc.items():
         good = [v for v in vs if v is not None]
@@ -146,13 +153,27 @@ def _index(rows, metrics):
     return out
 
 
+def study_kind(d) -> str:
+    """``"thesis"`` or ``"pepper"``: which study wrote the directory ``d`` (by the files each writes: the thesis
+    study ``run.json`` and ``findings.csv``, the Pepper study ``study.json``). Raises ValueError otherwise."""
+    d = Path(d)
+    if not d.is_dir():
+        raise ValueError(f"{d} is not a directory (expected a finished study's --out directory)")
+    if (d / "study.json").is_file() and (d / "results.csv").is_file():
+        return "pepper"
+    return "thesis"   # _read_csv names what is missing
+
+
 def compare_studies(base, other, metrics=None, rel: float = 0.05, abs_tol: float = 0.1) -> StudyComparison:
-    """Compare two thesis-study directories (``simsensors study thesis --out DIR``).
+    """Compare two study directories of the same kind (:func:`study_kind`).
 
     Parameters
     ----------
     base, other : path
-        Finished study directories; each needs ``findings.csv`` and ``results.csv`` (``run.json`` is optional).
+        Finished study directories: two thesis studies (``simsensors study thesis --out DIR``; each needs
+        ``findings.csv`` and ``results.csv``, ``run.json`` is optional), or two Pepper studies (``simsensors
+        study pepper --out DIR``: ``study.json``, ``results.csv`` and, where written, ``inputs.csv`` and
+        ``sweep.csv``).
     metrics : iterable of str, optional
         Compare only these metrics (default: every metric but the run times).
     rel, abs_tol : float
@@ -168,11 +189,22 @@ def compare_studies(base, other, metrics=None, rel: float = 0.05, abs_tol: float
     if not (rel >= 0 and abs_tol >= 0):
         raise ValueError(f"tolerances must be >= 0 (rel={rel}, abs={abs_tol})")
     metrics = set(metrics) if metrics else None
-    fa, fb = ({r["id"]: r for r in _checked(d, _read_csv(d, "findings.csv"), "findings.csv", ("id", "status"))}
-              for d in (base, other))
-    ra, rb = (_checked(d, _read_csv(d, "results.csv"), "results.csv", ("metric", "value")) for d in (base, other))
+    kind = study_kind(base)
+    if study_kind(other) != kind:
+        raise ValueError(f"{base} is a {kind} study and {other} a {study_kind(other)} study: nothing to compare")
+    if kind == "thesis":
+        fa, fb = ({r["id"]: r for r in _checked(d, _read_csv(d, "findings.csv"), "findings.csv", ("id", "status"))}
+                  for d in (base, other))
+        ra, rb = (_checked(d, _read_csv(d, "results.csv"), "results.csv", ("metric", "value")) for d in (base, other))
+        key = KEY
+    else:   # the Pepper study: no findings table; its three value files, each row tagged with its file
+        fa = fb = {}
+        ra, rb = ([{**r, "table": t} for t in PEPPER_TABLES if (d / f"{t}.csv").is_file()
+                   for r in _checked(d, _read_csv(d, f"{t}.csv"), f"{t}.csv", ("metric", "value"))]
+                  for d in (base, other))
+        key = PEPPER_KEY
     cmp = StudyComparison(base=base, other=other, base_run=_read_run(base), other_run=_read_run(other),
-                          rel=rel, abs_tol=abs_tol)
+                          rel=rel, abs_tol=abs_tol, kind=kind, key=key)
     for i in sorted(set(fa) | set(fb), key=_key_order):
         a, b = fa.get(i, {}), fb.get(i, {})
         cmp.findings.append({
@@ -188,13 +220,13 @@ def compare_studies(base, other, metrics=None, rel: float = 0.05, abs_tol: float
         if unknown:
             raise ValueError(f"metric(s) {', '.join(unknown)} appear in neither results.csv; known: "
                              f"{', '.join(sorted(m for m in known if m and m not in TIMING))}")
-    va, vb = _index(ra, metrics), _index(rb, metrics)
+    va, vb = _index(ra, metrics, key), _index(rb, metrics, key)
     keys = [k for k in set(va) | set(vb) if va.get(k) is not None or vb.get(k) is not None]
     cmp.n_values = len(keys)
     for k in keys:
         a, b = va.get(k), vb.get(k)
         if a is None or b is None:
-            cmp.appeared.append({**dict(zip(KEY, k)), "base": a, "other": b, "change": None, "rel_change": None,
+            cmp.appeared.append({**dict(zip(cmp.key, k)), "base": a, "other": b, "change": None, "rel_change": None,
                                  "score": None})
             continue
         change = b - a
@@ -203,10 +235,10 @@ def compare_studies(base, other, metrics=None, rel: float = 0.05, abs_tol: float
             continue
         # ranked by the change over max(|base|, abs_tol): a move away from zero counts by its size
         score = abs(change) / max(abs(a), abs_tol) if abs_tol > 0 or a else math.inf
-        cmp.values.append({**dict(zip(KEY, k)), "base": a, "other": b, "change": change, "rel_change": r,
+        cmp.values.append({**dict(zip(cmp.key, k)), "base": a, "other": b, "change": change, "rel_change": r,
                            "score": score})
-    cmp.values.sort(key=lambda v: (-v["score"], tuple(str(v[c]) for c in KEY)))
-    cmp.appeared.sort(key=lambda v: tuple(str(v[c]) for c in KEY))
+    cmp.values.sort(key=lambda v: (-v["score"], tuple(str(v[c]) for c in cmp.key)))
+    cmp.appeared.sort(key=lambda v: tuple(str(v[c]) for c in cmp.key))
     return cmp
 
 
@@ -291,7 +323,7 @@ def _html(cmp: StudyComparison, labels, most: int) -> str:
     def table(items, with_change=True):
         if not items:
             return
-        cols = [c for c in KEY if any(v[c] not in ("", None) for v in items)]
+        cols = [c for c in cmp.key if any(v[c] not in ("", None) for v in items)]
         out.append("<table><tr>" + "".join(f"<th>{_e(c)}</th>" for c in cols)
                    + f"<th>{_e(la)}</th><th>{_e(lb)}</th>" + ("<th>change</th>" if with_change else "") + "</tr>")
         for v in items:
@@ -330,12 +362,12 @@ def write_comparison(cmp: StudyComparison, out, labels=None, most: int = 200) ->
         raise ValueError(f"labels must name two runs, got {labels!r}")
     fcols = ("id", "claim", "criterion", "status_base", "status_other", "changed", "evidence_base", "evidence_other")
     findings_csv = _csv_text(fcols, ([f[c] for c in fcols] for f in cmp.findings))
-    vcols = (*KEY, "base", "other", "change", "rel_change", "score")
+    vcols = (*cmp.key, "base", "other", "change", "rel_change", "score")
     values_csv = _csv_text(vcols, ([("" if v[c] is None else v[c]) for c in vcols]
                                    for v in cmp.values + cmp.appeared))
     page = _html(cmp, labels, most)
     out.mkdir(parents=True, exist_ok=True)
-    _atomic_write_text(out / "comparison_findings.csv", findings_csv)
-    _atomic_write_text(out / "comparison_values.csv", values_csv)
-    _atomic_write_text(out / "comparison.html", page)
+    atomic_write_text(out / "comparison_findings.csv", findings_csv)
+    atomic_write_text(out / "comparison_values.csv", values_csv)
+    atomic_write_text(out / "comparison.html", page)
     return out / "comparison.html"

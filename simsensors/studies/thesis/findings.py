@@ -26,11 +26,17 @@ thesis' decision diagrams, computed rather than copied.
 """
 from __future__ import annotations
 
-import math
-from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
+
+from .guidance import decision_guidance
+from .results import (D415, DIST_METRIC, FINE_DISTANCE_SHARE, FLAT_MEDIAN_MM, GOOD_SPHERE_MM, LARGE_SPACING_MM,
+                      MEANINGLESS_RADIUS_SHARE, METAL_SETS, NO_TREND_MM, NOISY_FACTOR, NOT_AVAILABLE, NOT_REPRODUCED,
+                      OAK, OAK_WALL_SHARE, PARTLY, POCKET_DEPTH_BAND, PUBLISHED_PEDAL_E_M_MM, PUBLISHED_PEDAL_POINTS,
+                      PUBLISHED_TOF_OVER_MM, REFERENCE_SENSOR, REPRODUCED, SAME_ORDER_FACTOR, SPHERE_RADIUS_MM,
+                      THESIS_SENSORS, TOF, TREND_SHARE, WOOD_SETS, Finding, Outcome, Results, _finite,
+                      _fmt, _missing, _narrow, _on_thesis_configs, _pocket_rows, _resolved, _status, _trend,
+                      _trend_tolerance, _true_depth, _wide, label, THESIS_PRESETS, thesis_results)
 
 __all__ = [
     "TOF",
@@ -47,240 +53,14 @@ __all__ = [
     "FINDINGS",
     "evaluate_findings",
     "decision_guidance",
+    "THESIS_PRESETS",
+    "REFERENCE_SENSOR",
+    "DIST_METRIC",
+    "label",
+    "thesis_results",
+    "evaluate_findings_per_repeat",
+    "repeat_summary",
 ]
-
-TOF, D415, OAK = "basler_tof", "d415", "oak_d_lite"
-THESIS_SENSORS = (TOF, D415, OAK)
-REFERENCE_SENSOR = "ideal"
-#: the configurations the thesis compared (same as ``study.QUICK_PRESETS``, plus the ToF's default)
-THESIS_PRESETS = {TOF: ("default",), D415: ("high_accuracy", "high_density"), OAK: ("high_accuracy", "high_density")}
-
-REPRODUCED = "reproduced"
-PARTLY = "partly reproduced"
-NOT_REPRODUCED = "not reproduced"
-NOT_AVAILABLE = "not available"
-
-METAL_SETS = ("iron", "iron_aluminium")
-WOOD_SETS = ("wood",)
-
-# Criteria (our reading of the qualitative statements; fixed before looking at results)
-LARGE_SPACING_MM = 2.0        # a "large" sphere spacing error
-FLAT_MEDIAN_MM = 0.5          # a median E_f this small: the bulk of the plane is on one depth ("completely flat")
-GOOD_SPHERE_MM = 2.0          # E_r and E_s this small count as fitting "well"
-NO_TREND_MM = 0.5             # a change of E over the distances below max(this, TREND_SHARE x the level) is no trend
-TREND_SHARE = 0.2             # ... and a change beyond it is a trend (falls: far <= 80 % of near, as item 1b had)
-MEANINGLESS_RADIUS_SHARE = 0.25  # a sphere fit off by a quarter of the radius on average says nothing
-SPHERE_RADIUS_MM = 15.0       # the iron and wooden spheres (REFERENCE 1.1)
-NOISY_FACTOR = 2.0            # "clearly worse" = this many times the comparison
-FINE_DISTANCE_SHARE = 0.02    # |E_d| under 2 % of the distance counts as accurate (D415 datasheet claim)
-PUBLISHED_TOF_OVER_MM = 700.0  # ToF overestimation at 60 deg and 3 m in the thesis
-SAME_ORDER_FACTOR = 3.0       # "of the same order" = within this factor of a published value
-OAK_WALL_SHARE = (0.10, 0.25)  # OAK-D-Lite wall distance error share at 2-3 m in the thesis
-PUBLISHED_PEDAL_E_M_MM = 2.0  # D415 pedal E_m in the thesis
-PUBLISHED_PEDAL_POINTS = 5000
-POCKET_DEPTH_BAND = (0.5, 1.5)  # a pocket is separated when its measured depth is within these shares of the true
-DIST_METRIC = "E_d_vs_truth"  # the sensor's own distance error (see the module docstring)
-
-
-# --------------------------------------------------------------------------- results queries
-
-
-def _finite(v) -> bool:
-    return v is not None and isinstance(v, (int, float)) and math.isfinite(v)
-
-
-class Results:
-    """Query helper over result rows (dicts with the ``results.csv`` columns, numbers parsed).
-
-    Filters are ``column=value``, ``column=(v1, v2, ...)`` or ``column=callable(value) -> bool``.
-    """
-
-    def __init__(self, rows):
-        self.rows = list(rows)
-
-    @classmethod
-    def read(cls, path) -> "Results":
-        from .study import read_results
-
-        return cls(read_results(path))
-
-    def __len__(self) -> int:
-        return len(self.rows)
-
-    @staticmethod
-    def _ok(v, want) -> bool:
-        if callable(want):
-            try:
-                return bool(want(v))
-            except TypeError:
-                return False
-        if isinstance(want, (tuple, list, set, frozenset)):
-            return any(Results._ok(v, w) for w in want)
-        if isinstance(want, (int, float)) and not isinstance(want, bool):
-            return _finite(v) and math.isclose(float(v), float(want))
-        return v == want
-
-    _INDEXED = ("metric", "experiment", "sensor")
-
-    def _candidates(self, filters: dict) -> list:
-        """Rows that can match: narrowed by an index on a column filtered by one plain value."""
-        best = None
-        for col in self._INDEXED:
-            want = filters.get(col)
-            if want is None or callable(want) or isinstance(want, (tuple, list, set, frozenset)):
-                continue
-            idx = self.__dict__.setdefault("_index", {}).get(col)
-            if idx is None:
-                idx = {}
-                for r in self.rows:
-                    idx.setdefault(r.get(col), []).append(r)
-                self._index[col] = idx
-            cand = idx.get(want, [])
-            if best is None or len(cand) < len(best):
-                best = cand
-        return self.rows if best is None else best
-
-    def select(self, **filters) -> "Results":
-        return Results(r for r in self._candidates(filters)
-                       if all(self._ok(r.get(k), w) for k, w in filters.items()))
-
-    def values(self, metric: str, **filters) -> np.ndarray:
-        """Finite values of ``metric`` over the matching rows."""
-        v = [r["value"] for r in self.select(metric=metric, **filters).rows if _finite(r["value"])]
-        return np.asarray(v, dtype=np.float64)
-
-    def mean(self, metric: str, **filters) -> float:
-        v = self.values(metric, **filters)
-        return float(v.mean()) if v.size else float("nan")
-
-    def count(self, metric: str, **filters) -> int:
-        return len(self.select(metric=metric, **filters).rows)
-
-    def unique(self, column: str, **filters) -> list:
-        seen = []
-        for r in self.select(**filters).rows:
-            v = r.get(column)
-            if v not in seen:
-                seen.append(v)
-        try:
-            return sorted(seen)
-        except TypeError:
-            return seen
-
-    def configs(self, sensor: str) -> list[tuple[str, str]]:
-        """``(sensor, preset)`` pairs present for a sensor."""
-        return [(sensor, p) for p in self.unique("preset", sensor=sensor)]
-
-    def sensor_configs(self, exclude_reference: bool = True, sensors=None) -> list[tuple[str, str]]:
-        out = []
-        for s in self.unique("sensor"):
-            if exclude_reference and s == REFERENCE_SENSOR:
-                continue
-            if sensors is not None and s not in sensors:
-                continue
-            out.extend(self.configs(s))
-        return out
-
-    def by_distance(self, metric: str, **filters) -> dict[float, float]:
-        """``{distance_mm: mean value}`` over the matching rows."""
-        out = {}
-        for d in self.unique("distance_mm", metric=metric, **filters):
-            if _finite(d):
-                m = self.mean(metric, distance_mm=d, **filters)
-                if math.isfinite(m):
-                    out[float(d)] = m
-        return dict(sorted(out.items()))
-
-
-def thesis_results(results) -> Results:
-    """The rows of the thesis' own configurations (:data:`THESIS_PRESETS`) of each thesis sensor; other
-    sensors (the ideal reference, ...) are kept. A thesis sensor without any of its thesis configurations in
-    the results keeps all its rows."""
-    res = results if isinstance(results, Results) else Results(results)
-    keep = {}
-    for s, presets in THESIS_PRESETS.items():
-        have = set(res.unique("preset", sensor=s))
-        if have & set(presets):
-            keep[s] = set(presets)
-    return Results(r for r in res.rows if r.get("sensor") not in keep or r.get("preset") in keep[r.get("sensor")])
-
-
-def _on_thesis_configs(check):
-    def run(res):
-        return check(thesis_results(res))
-
-    run.__name__ = getattr(check, "__name__", "check")
-    run.__doc__ = getattr(check, "__doc__", None)
-    return run
-
-
-def label(sensor: str, preset: str) -> str:
-    """Display name of a sensor configuration, e.g. ``d415 (high_accuracy)``."""
-    return sensor if preset in ("", "default", None) else f"{sensor} ({preset})"
-
-
-# --------------------------------------------------------------------------- outcomes
-
-
-@dataclass(frozen=True)
-class Outcome:
-    """Result of one check: ``status`` and the evidence (text with the numbers) behind it."""
-
-    status: str
-    evidence: str
-    numbers: dict
-
-    @classmethod
-    def na(cls, why: str) -> "Outcome":
-        return cls(NOT_AVAILABLE, why, {})
-
-
-@dataclass(frozen=True)
-class Finding:
-    """One REFERENCE 4.2 behaviour: ``item`` (1-9), ``id``, the ``claim`` (paraphrased), the
-    ``criterion`` used, and ``check(results) -> Outcome``."""
-
-    id: str
-    item: int
-    claim: str
-    criterion: str
-    check: Callable[[Results], Outcome]
-
-
-def _fmt(v, unit: str = "mm", nd: int = 2) -> str:
-    if not _finite(v):
-        return "n/a"
-    return f"{v:.{nd}f} {unit}".strip()
-
-
-def _status(n_ok: int, n_total: int) -> str:
-    if n_total == 0:
-        return NOT_AVAILABLE
-    if n_ok == n_total:
-        return REPRODUCED
-    if n_ok > 0:
-        return PARTLY
-    return NOT_REPRODUCED
-
-
-def _missing(res: Results, sensors, **filters) -> list[str]:
-    return [s for s in sensors if not res.select(sensor=s, **filters).rows]
-
-
-def _trend_tolerance(level: float) -> float:
-    """A change over distance smaller than this is no trend (:data:`NO_TREND_MM`, :data:`TREND_SHARE`)."""
-    return max(NO_TREND_MM, TREND_SHARE * abs(level))
-
-
-def _trend(byd: dict) -> tuple[float, float, float]:
-    """(value at the nearest distance, value at the farthest, their difference far - near)."""
-    if len(byd) < 2:
-        return float("nan"), float("nan"), float("nan")
-    ks = sorted(byd)
-    return byd[ks[0]], byd[ks[-1]], byd[ks[-1]] - byd[ks[0]]
-
-
-# --------------------------------------------------------------------------- item 1: spheres
 
 
 def _check_tof_metal_spacing(res: Results) -> Outcome:
@@ -364,9 +144,6 @@ def _check_oak_spheres(res: Results) -> Outcome:
           f"{_fmt(er)} ({100 * er / SPHERE_RADIUS_MM:.0f} % of the 15 mm radius)" if _finite(er) else
           f"OAK-D-Lite: {fails:.0f} of {total} sphere fits failed ({100 * share:.0f} %)")
     return Outcome(st, ev, {"failure_share": share, "oak_E_r": er})
-
-
-# --------------------------------------------------------------------------- items 2-4: flatness
 
 
 def _ef_by_config(res: Results, exp: str, angle: float, sensors=THESIS_SENSORS, distances=None):
@@ -538,9 +315,6 @@ def _check_oak_wall_near(res: Results) -> Outcome:
     return Outcome(REPRODUCED if ok else NOT_REPRODUCED, ev, {})
 
 
-# --------------------------------------------------------------------------- items 5-6: distance
-
-
 def _ed(res, exp, sensor, **f) -> dict:
     return res.by_distance(DIST_METRIC, experiment=exp, sensor=sensor, **f)
 
@@ -668,41 +442,6 @@ def _check_oak_wall_distance(res: Results) -> Outcome:
     return Outcome(st, ev, {"share": share})
 
 
-# --------------------------------------------------------------------------- item 7: cut-outs
-
-
-def _pocket_dims(p: str):
-    try:
-        w, l = (int(x) for x in str(p).split("x"))
-        return w, l
-    except ValueError:
-        return None
-
-
-def _pocket_rows(res, sensor):
-    """``{(scene, preset, seed): {metric: row}}``: one entry per shot (every repeat of a configuration is a
-    shot of its own)."""
-    out = {}
-    for r in res.select(experiment="cuboid", sensor=sensor).rows:
-        out.setdefault((r["scene"], r["preset"], r.get("seed")), {})[r["metric"]] = r
-    return out
-
-
-def _true_depth(r) -> float:
-    import re
-
-    m = re.search(r"true depth ([0-9.]+) mm", r.get("note", "") or "")
-    return float(m.group(1)) if m else 10.0
-
-
-def _resolved(shot: dict) -> bool:
-    pd = shot.get("pocket_depth")
-    if pd is None or not _finite(pd["value"]):
-        return False
-    lo, hi = POCKET_DEPTH_BAND
-    return lo * _true_depth(pd) <= pd["value"] <= hi * _true_depth(pd)
-
-
 def _check_oak_pocket(res: Results) -> Outcome:
     shots = _pocket_rows(res, OAK)
     if not shots:
@@ -717,16 +456,6 @@ def _check_oak_pocket(res: Results) -> Outcome:
           + (f"measured depths {', '.join(f'{d:.1f}' for d in depths)} mm" if depths
              else "no shot gave a pocket depth"))
     return Outcome(st, ev, {"unresolved_share": share})
-
-
-def _narrow(pocket) -> bool:
-    d = _pocket_dims(pocket)
-    return bool(d) and min(d) <= 10
-
-
-def _wide(pocket) -> bool:
-    d = _pocket_dims(pocket)
-    return bool(d) and min(d) >= 20
 
 
 def _check_tof_narrow(res: Results) -> Outcome:
@@ -793,9 +522,6 @@ def _check_distance_10x10(res: Results) -> Outcome:
     return Outcome(_status(n_ok, n_tot), "; ".join(parts), {})
 
 
-# --------------------------------------------------------------------------- item 8: pedal
-
-
 def _pedal(res, sensor, preset=None, pipeline="thesis"):
     f = dict(experiment="pedal", sensor=sensor, pipeline=pipeline)
     if preset is not None:
@@ -849,9 +575,6 @@ def _check_pedal_fails(sensor: str, what: str):
 
     check.__name__ = f"_check_pedal_fails_{sensor}"
     return check
-
-
-# --------------------------------------------------------------------------- item 9: decisions
 
 
 def _check_decisions(res: Results) -> Outcome:
@@ -997,127 +720,3 @@ def repeat_summary(statuses) -> str:
     order = (REPRODUCED, PARTLY, NOT_REPRODUCED, NOT_AVAILABLE)
     counts = [(st, sum(1 for x in statuses if x == st)) for st in order]
     return ", ".join(f"{st} {n}" for st, n in counts if n) + f" of {len(statuses)}"
-
-
-# --------------------------------------------------------------------------- decision guidance
-
-
-def _rank(res: Results, metric: str, absolute: bool = False, min_valid: float = 0.0, sensors=None, **filters):
-    """[(label, mean value, n)] of the non-reference sensor configurations, best first."""
-    out = []
-    for s, p in res.sensor_configs(sensors=sensors):
-        sel = res.select(sensor=s, preset=p, **filters)
-        v = sel.values(metric)
-        if not v.size:
-            continue
-        if min_valid > 0:
-            vs = sel.values("valid_share")
-            if vs.size and float(vs.mean()) < min_valid:
-                continue
-        m = float(np.mean(np.abs(v))) if absolute else float(np.mean(v))
-        out.append((label(s, p), m, int(v.size)))
-    return sorted(out, key=lambda t: t[1])
-
-
-def _band(d: float) -> str:
-    if d <= 1000:
-        return "up to 1 m"
-    if d <= 2000:
-        return "1-2 m"
-    return "2-3 m"
-
-
-def decision_guidance(results, sensors=None) -> dict:
-    """Which sensor to use, derived from the results.
-
-    Parameters
-    ----------
-    results : Results or rows
-    sensors : collection of str, optional
-        Rank only these sensors (e.g. :data:`THESIS_SENSORS`); default every non-reference sensor.
-
-    Returns
-    -------
-    dict
-        ``{"distance": [...], "shape": [...], "summary": {"distance": camera, "shape": camera}}`` where each
-        list item is ``{"question", "situation", "metric", "ranking": [(label, mean, n), ...], "best",
-        "acceptable": [labels within 1.5 x the best]}``. Reference (ideal) sensors are left out; a
-        configuration needs a valid share of at least 50 % of its ROI to be ranked for distance.
-    """
-    res = results if isinstance(results, Results) else Results(results)
-    dist, shape = [], []
-
-    def add(lst, question, situation, metric, ranking):
-        if not ranking:
-            return
-        best = ranking[0]
-        acc = [r[0] for r in ranking if r[1] <= 1.5 * best[1] + 1e-9]
-        lst.append({"question": question, "situation": situation, "metric": metric, "ranking": ranking,
-                    "best": best[0], "acceptable": acc})
-
-    for exp, surface in (("board", "low-texture matte surface (wooden board)"),
-                         ("wall", "textured surface (concrete wall)")):
-        ds = [d for d in res.unique("distance_mm", experiment=exp) if _finite(d)]
-        for band in ("up to 1 m", "1-2 m", "2-3 m"):
-            dd = tuple(d for d in ds if _band(d) == band)
-            if not dd:
-                continue
-            for ang, angs in (("facing (0-30 deg)", (0.0, 30.0)), ("oblique (60 deg)", (60.0,))):
-                rk = _rank(res, DIST_METRIC, absolute=True, min_valid=0.5, sensors=sensors, experiment=exp, distance_mm=dd, angle_deg=angs)
-                add(dist, "distance", f"{surface}, {band}, {ang}", "|E_d_vs_truth| (mm)", rk)
-    add(shape, "shape", "shiny metal spheres", "E_r + E_s (mm)",
-        _combine(res, ("E_r", "E_s"), sensors, experiment="spheres", sphere_set=METAL_SETS))
-    add(shape, "shape", "matte wooden spheres", "E_r + E_s (mm)",
-        _combine(res, ("E_r", "E_s"), sensors, experiment="spheres", sphere_set=WOOD_SETS))
-    add(shape, "shape", "flat surfaces up to 1.5 m", "E_f (mm)",
-        _rank(res, "E_f", sensors=sensors, experiment=("board", "wall"), distance_mm=lambda d: _finite(d) and d <= 1500))
-    add(shape, "shape", "flat surfaces beyond 1.5 m", "E_f (mm)",
-        _rank(res, "E_f", sensors=sensors, experiment=("board", "wall"), distance_mm=lambda d: _finite(d) and d > 1500))
-    add(shape, "shape", "narrow concave details (10 mm)", "E_p (mm)", _rank_pocket(res, _narrow, sensors))
-    add(shape, "shape", "wider concave details (>= 20 mm)", "E_p (mm)", _rank_pocket(res, _wide, sensors))
-    add(shape, "shape", "free-form part, multi-view scan (thesis pipeline)", "E_m (mm)",
-        _rank(res, "E_m", sensors=sensors, experiment="pedal", pipeline="thesis"))
-    summary = {"distance": _overall(dist), "shape": _overall(shape)}
-    return {"distance": dist, "shape": shape, "summary": summary}
-
-
-def _combine(res: Results, metrics, sensors=None, **filters):
-    out = []
-    for s, p in res.sensor_configs(sensors=sensors):
-        vals = [res.mean(m, sensor=s, preset=p, **filters) for m in metrics]
-        if all(_finite(v) for v in vals):
-            out.append((label(s, p), float(sum(vals)), res.count(metrics[0], sensor=s, preset=p, **filters)))
-    return sorted(out, key=lambda t: t[1])
-
-
-def _rank_pocket(res: Results, which, sensors=None):
-    """E_p ranking; a shot whose pocket is not resolved counts with the pocket depth as its error."""
-    out = []
-    for s, p in res.sensor_configs(sensors=sensors):
-        shots = [v for (scene, pr, _), v in _pocket_rows(res, s).items()
-                 if pr == p and "E_p" in v and which(v["E_p"]["pocket"])]
-        if not shots:
-            continue
-        errs = []
-        for sh in shots:
-            e = sh["E_p"]["value"]
-            if not _resolved(sh) or not _finite(e):
-                e = max(e if _finite(e) else 0.0, _true_depth(sh.get("pocket_depth", sh["E_p"])))
-            errs.append(e)
-        out.append((label(s, p), float(np.mean(errs)), len(errs)))
-    return sorted(out, key=lambda t: t[1])
-
-
-def _overall(items) -> str | None:
-    """The camera (sensor name; its presets are settings of one camera) that is best, or acceptable, in the
-    most situations: 2 points where one of its configurations is the best, 1 where one is acceptable."""
-    if not items:
-        return None
-    score = {}
-    for it in items:
-        best = it["best"].split(" (")[0]
-        acceptable = {lab.split(" (")[0] for lab in it["acceptable"]} - {best}
-        score[best] = score.get(best, 0) + 2
-        for cam in acceptable:
-            score[cam] = score.get(cam, 0) + 1
-    return max(sorted(score), key=lambda k: score[k])
