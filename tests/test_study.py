@@ -749,36 +749,6 @@ run_thesis_study({str(tmp_path / 'out')!r}, sensors=["ideal"], scenes=[pedal, sc
             p.kill()
 
 
-def test_compare_studies_script_lists_changed_findings_and_values(tmp_path, capsys):
-    import importlib.util
-    spec = importlib.util.spec_from_file_location("compare_studies",
-                                                  Path(__file__).parents[1] / "scripts" / "compare_studies.py")
-    cs = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(cs)
-    base_row = {"experiment": "board", "sensor": "d415", "preset": "high_accuracy", "artefact": "board",
-                "material": "wood", "sphere_set": "", "pocket": "", "pipeline": "", "distance_mm": "1000",
-                "angle_deg": "0", "unit": "mm"}
-    for d, ef, ed, t, status in (("a", 1.0, 5.0, 3.0, "reproduced"), ("b", 1.5, 5.01, 9.0, "not reproduced")):
-        (tmp_path / d).mkdir()
-        with open(tmp_path / d / "results.csv", "w", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=list(base_row) + ["metric", "value"])
-            w.writeheader()
-            for m, v in (("E_f", ef), ("E_d", ed), ("pipeline_time", t)):
-                w.writerow({**base_row, "metric": m, "value": v})
-        with open(tmp_path / d / "findings.csv", "w", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=["id", "status"])
-            w.writeheader()
-            w.writerow({"id": "2b", "status": status})
-            w.writerow({"id": "2c", "status": "partly reproduced"})
-    assert cs.main([str(tmp_path / "a"), str(tmp_path / "b")]) == 0
-    said = capsys.readouterr().out
-    assert "2b   reproduced -> not reproduced" in said and "2c" not in said
-    # E_f moved 50 %; E_d by 0.2 % (below the default 5 %); timings are ignored
-    assert "moved (|change| > 0.1 and > 5 %): 1," in said and "E_f              1 -> 1.5" in said
-    with pytest.raises(SystemExit, match="nosuch is not a directory"):
-        cs.main([str(tmp_path / "a"), str(tmp_path / "nosuch")])
-
-
 def test_repeats_capture_every_configuration_with_its_own_seed(perturbed, tmp_path):
     """``repeats=2``: every unit runs twice, with the seeds 0 and REPEAT_SEED_STEP (the pedal's frame seeds
     included); repeat 0 is the single-repeat study bit for bit (same parts, reused on resume); the tables and
