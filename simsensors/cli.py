@@ -236,7 +236,7 @@ def _check_study_experiments(names):
     """``--experiments``: refuse an empty list or an unknown name before anything runs; None when not given."""
     if names is None:
         return None
-    from .studies.thesis import EXPERIMENTS  # deferred: the study code loads only for the study commands
+    from .studies.thesis import EXPERIMENTS  # deferred: loads for study commands only
     if not names:
         raise UsageError(f"--experiments needs at least one name ({', '.join(EXPERIMENTS)}); leave it out for all "
                          f"of them")
@@ -282,10 +282,7 @@ def cmd_study(a) -> int:
         raise UsageError(f"--jobs must be >= 0 (0: one worker per CPU core), got {a.jobs}")
     _check_study_out(a.out, a.study)
     if a.study == "thesis":
-        try:
-            from .studies.thesis import run_thesis_study  # deferred: the study code loads only for the study commands
-        except ImportError as e:
-            raise UsageError(f"the thesis study runner is not available in this build ({e})") from None
+        from .studies.thesis import run_thesis_study  # deferred: loads for study commands only
         if a.report_only:
             if a.repeats != 1:
                 raise UsageError("--report-only rewrites a finished study's report; --repeats has nothing to change "
@@ -297,7 +294,7 @@ def cmd_study(a) -> int:
                                "--experiments": a.experiments is not None, "--jobs": a.jobs != 1},
                            "with --report-only, which rewrites a finished study's report from its results.csv "
                            "(rerun the study with them instead)")
-            from .studies.thesis import rewrite_thesis_report  # deferred: the study code loads only for the study commands
+            from .studies.thesis import rewrite_thesis_report  # deferred: loads for study commands only
             try:
                 return rewrite_thesis_report(a.out)
             except ValueError as e:
@@ -309,7 +306,7 @@ def cmd_study(a) -> int:
         if a.repeats < 1:
             raise UsageError(f"--repeats must be at least 1, got {a.repeats}")
         if a.roi is not None or params or a.repeats != 1 or experiments is not None:
-            from .studies.thesis import EXPERIMENTS, StudyConfig  # deferred: the study code loads only for the study commands
+            from .studies.thesis import EXPERIMENTS, StudyConfig  # deferred: loads for study commands only
             config = StudyConfig(quick=a.quick, roi=a.roi or "truth", sensor_params=params, repeats=a.repeats,
                                  experiments=experiments or EXPERIMENTS)
         return run_thesis_study(out=a.out, quick=a.quick, sensors=a.sensors, jobs=a.jobs, config=config) or 0
@@ -320,16 +317,13 @@ def cmd_study(a) -> int:
                            "--sensors": a.sensors is not None, "--experiments": a.experiments is not None,
                            "--jobs": a.jobs != 1},
                        "on the Pepper study (they apply to the thesis study only)")
-        try:
-            from .studies.pepper.study import run_pepper_study  # deferred: the study code loads only for the study commands
-        except ImportError as e:
-            raise UsageError(f"the Pepper study runner is not available in this build ({e})") from None
+        from .studies.pepper.study import run_pepper_study  # deferred: loads for study commands only
         return run_pepper_study(out=a.out, quick=a.quick) or 0
     raise UsageError(f"unknown study {a.study!r}")
 
 
 def cmd_compare(a) -> int:
-    from .studies.compare import STATUS_ORDER, compare_studies, write_comparison  # deferred: the study code loads only for the study commands
+    from .studies.compare import STATUS_ORDER, compare_studies, write_comparison  # deferred: study commands only
     metrics = [m for m in (a.metrics or "").split(",") if m] or None
     labels = None
     if a.labels:

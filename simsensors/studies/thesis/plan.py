@@ -244,12 +244,9 @@ def _scene_meta_and_name(ref):
     if isinstance(ref, dict):
         return str(ref.get("name", "scene")), dict(ref.get("meta") or {}), ref
     name = str(ref)
-    try:
-        gen = studies.generated_scenes()
-        if name in gen:
-            return name, dict(gen[name]().get("meta") or {}), name
-    except ImportError:
-        pass
+    gen = studies.generated_scenes()
+    if name in gen:
+        return name, dict(gen[name]().get("meta") or {}), name
 
     return name, dict(load_scene(name).meta or {}), name
 
@@ -403,15 +400,12 @@ def _scene_hash(ref) -> str:
         return hashlib.sha256(json.dumps(ref, sort_keys=True, default=str).encode()).hexdigest()[:16]
     if ref not in _SCENE_HASHES:
         text = str(ref)
-        try:
-            gen = studies.generated_scenes()
-            if ref in gen:
-                text = json.dumps(gen[ref](), sort_keys=True, default=str)
-            else:
-                f = scenes_dir() / f"{ref}.toml"
-                text = f.read_text(encoding="utf-8") if f.is_file() else text
-        except Exception:  # noqa: BLE001 - the name alone then identifies the scene
-            pass
+        gen = studies.generated_scenes()
+        if ref in gen:
+            text = json.dumps(gen[ref](), sort_keys=True, default=str)
+        else:
+            f = scenes_dir() / f"{ref}.toml"
+            text = f.read_text(encoding="utf-8") if f.is_file() else text   # a scene file path: its name
         _SCENE_HASHES[ref] = hashlib.sha256(text.encode()).hexdigest()[:16]
     return _SCENE_HASHES[ref]
 
