@@ -208,7 +208,8 @@ def loss(meas: dict) -> float:
     ld = sum(math.log(max(meas[d].density_pct, 1e-3) / PUB_DENSITY_PCT[d]) ** 2 for d in meas)
     le = 0.0
     if 1.0 in meas:
-        le += math.log(meas[1.0].mean_abs_mm / PUB_MEAN_1M_MM) ** 2 + math.log(meas[1.0].max_abs_mm / PUB_MAX_1M_MM) ** 2
+        le += (math.log(meas[1.0].mean_abs_mm / PUB_MEAN_1M_MM) ** 2
+               + math.log(meas[1.0].max_abs_mm / PUB_MAX_1M_MM) ** 2)
     if 3.0 in meas:
         le += math.log(meas[3.0].max_abs_mm / PUB_MAX_3M_MM) ** 2
     return lp + W_TRUE * lt + W_DENSITY * ld + W_EXTREMES * le
@@ -417,8 +418,9 @@ def main(argv=None) -> int:
           + (" | monocular planarity sim/pub | monocular true plane sim/pub" if mono else ""))
     for d in rig.distances:
         m = pep[d]
-        row = (f"{d:.1f} | {m.planarity_mm:6.1f} / {PUB_PLANARITY_MM[d]:6.1f} ({m.planarity_mm / PUB_PLANARITY_MM[d] - 1:+.0%})"
-               f" | {m.true_plane_mm:6.1f} / {PUB_TRUE_PLANE_MM[d]:6.1f} (x{m.true_plane_mm / PUB_TRUE_PLANE_MM[d]:.2f})"
+        rp, rt = m.planarity_mm / PUB_PLANARITY_MM[d] - 1, m.true_plane_mm / PUB_TRUE_PLANE_MM[d]
+        row = (f"{d:.1f} | {m.planarity_mm:6.1f} / {PUB_PLANARITY_MM[d]:6.1f} ({rp:+.0%})"
+               f" | {m.true_plane_mm:6.1f} / {PUB_TRUE_PLANE_MM[d]:6.1f} (x{rt:.2f})"
                f" | {pep_density[d]:5.2f} / {PUB_DENSITY_PCT[d]:5.2f}"
                f" | {m.mean_abs_mm:5.1f} | {m.max_abs_mm:6.1f}")
         if xt:
@@ -453,9 +455,10 @@ def main(argv=None) -> int:
     if xt:
         report["xtion_per_distance"] = measures_table(xt)
     if mono:
-        report["monocular_per_distance"] = {f"{d:.1f}": {"planarity_mm": [round(m.planarity_mm, 2), PUB_MONO_PLANARITY_MM[d]],
-                                                         "true_plane_mm": [round(m.true_plane_mm, 2), PUB_MONO_TRUE_PLANE_MM[d]]}
-                                            for d, m in mono.items()}
+        report["monocular_per_distance"] = {
+            f"{d:.1f}": {"planarity_mm": [round(m.planarity_mm, 2), PUB_MONO_PLANARITY_MM[d]],
+                         "true_plane_mm": [round(m.true_plane_mm, 2), PUB_MONO_TRUE_PLANE_MM[d]]}
+            for d, m in mono.items()}
     out.write_json("calibration.json", report)
     if not args.check:
         text = cover_module_text(cover_dict(cover), prov)

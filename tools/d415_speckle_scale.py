@@ -75,7 +75,8 @@ def speckle_table(scene_name: str, sensor) -> list[dict]:
             cv2.filterSpeckles(d16, -16, w, 16)
         keep = d16 >= 0
         rows.append({"scene": scene_name, "blocks": k, "window_px": w,
-                     "wrong_too_close": int((keep & bad & close).sum()), "wrong_other": int((keep & bad & ~close).sum()),
+                     "wrong_too_close": int((keep & bad & close).sum()),
+                     "wrong_other": int((keep & bad & ~close).sum()),
                      "right": int((keep & vv & ~bad).sum()), "too_close_px": int(close.sum())})
     return rows
 

@@ -53,7 +53,8 @@ QUICK = dict(width=160, height=120)
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_common(ap)
-    ap.add_argument("--quick", action="store_true", help="smoke run: the 1 m board at 160 x 120, 4 spp, 36-spp reference")
+    ap.add_argument("--quick", action="store_true",
+                    help="smoke run: the 1 m board at 160 x 120, 4 spp, 36-spp reference")
     ap.add_argument("--samplers", default="independent,multijitter")
     ap.add_argument("--spp", default=None, help="comma separated (4,8; quick 4)")
     ap.add_argument("--scenes", default=None, help=f"comma separated (default {','.join(SCENES)})")
@@ -101,7 +102,8 @@ def main(argv=None) -> int:
                       f"pair render {dt:.2f} s", flush=True)
     p = ss.make_sensor("oak_d_lite").params
     shot = 100 / np.sqrt(p.ae_setpoint * p.full_well_e)
-    print(f"imager shot noise at the AE set point: {shot:.2f} % (set point {p.ae_setpoint}, full well {p.full_well_e} e-)")
+    print(f"imager shot noise at the AE set point: {shot:.2f} % "
+          f"(set point {p.ae_setpoint}, full well {p.full_well_e} e-)")
     print(f"the sensor's default: sampler {p.sampler}, {p.spp} spp")
     out.write_csv(f"{TOOL}.csv", rows)
     path = out.write_json(f"{TOOL}.json", {

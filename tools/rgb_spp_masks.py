@@ -19,7 +19,8 @@ What it backs
 -------------
 ``rgb_spp: int = 8`` of the D415 (``simsensors/sensors/realsense.py``) and the OAK-D-Lite, and the README
 sentence (study timings) that 4 spp would double the HSV masks' disagreement with a 64-spp reference, so it
-stays at 8.
+stays at 8. Measured (D415, against 64 spp): board at 1 m, object 7, masks differ by 9.9 / 5.1 / 2.9 % at
+2 / 4 / 8 spp; board at 3 m / 60 deg, object 2, by 17.0 / 11.1 / 5.5 %.
 
 Run
 ---

@@ -107,8 +107,8 @@ def main(argv=None) -> int:
     print(f"{'mu_s_prime':>10} {'mu_a':>8} {'R_d':>6} {'r50_mm':>7} {'r90_mm':>7} {'path_mm':>8} "
           f"{'tof_bias_mm':>11} albedo  ToF-ok")
     for r in rows:
-        mark = ("  <- R_d = albedo" if r.get("albedo_consistent") else "") + \
-               ("  * study" if (r["mu_s_prime_per_mm"], r["mu_a_per_mm"]) == (WOOD_NIR_MU_S_PRIME, WOOD_NIR_MU_A) else "")
+        is_study = (r["mu_s_prime_per_mm"], r["mu_a_per_mm"]) == (WOOD_NIR_MU_S_PRIME, WOOD_NIR_MU_A)
+        mark = ("  <- R_d = albedo" if r.get("albedo_consistent") else "") + ("  * study" if is_study else "")
         print(f"{r['mu_s_prime_per_mm']:10.1f} {r['mu_a_per_mm']:8.4f} {r['R_d']:6.3f} {r['r50_mm']:7.2f} "
               f"{r['r90_mm']:7.2f} {r['mean_path_mm']:8.2f} {r['tof_bias_mm']:11.2f} "
               f"{'yes' if r['albedo_ok'] else 'no':>6}  {'yes' if r['tof_ok'] else 'no':>6}{mark}")
