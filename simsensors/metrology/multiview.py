@@ -16,7 +16,7 @@ Three pipelines, so the cost of the pipeline itself can be told apart from the s
 The fused scan is then registered to the reference mesh (:func:`evaluate_scan`) and E_m is the
 thesis' mean nearest-neighbour distance to a dense sampling of the mesh.
 
-What the thesis pipeline's numbers are made of (scripts/metrology_pedal_study.py on cached frames):
+What the thesis pipeline's numbers are made of (metrology_pedal_study in docs/probes.md, on cached frames):
 
 * the scan's size: every frame's ROI points (thinned to ``append_radius_m``) that land farther than
   ``append_radius_m`` from the scan are appended, so besides new surface the scan collects every point a
@@ -33,7 +33,7 @@ What the thesis pipeline's numbers are made of (scripts/metrology_pedal_study.py
   disparity) and spatially correlated (0.58 at 8 px along rows, 0.41 along columns), uncorrelated between
   frames (0.09). More iterations, 1-4 mm voxels, 5-20 mm gates, coarse-to-fine gates, normals from 10-25 mm,
   a Tukey kernel, generalized ICP, random or shifted voxel grids and a larger crop do not fix it
-  (step errors: scripts/metrology_pedal_steps.py on a cache from scripts/metrology_pedal_cache.py).
+  (step errors: metrology_pedal_steps in docs/probes.md).
 
 Frames are the library's :class:`~simsensors.frame.Frame`; each comes with an ROI mask of the
 artefact (see :mod:`simsensors.metrology.roi`). Poses are 4x4 matrices; ``T_ref_k`` maps frame ``k``'s
