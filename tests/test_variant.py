@@ -15,7 +15,7 @@ def test_llvm_status_reports_missing_and_old(monkeypatch):
 
 
 def test_this_machine_has_a_usable_llvm():
-    """CI installs libllvm19 (scripts/setup.sh); the renderer then runs the LLVM variant."""
+    """CI installs libllvm19 (setup.sh); the renderer then runs the LLVM variant."""
     from simsensors.render import mitsuba_backend  # noqa: F401
     mi = variant.activate()
     assert mi.variant() == "llvm_ad_rgb"

@@ -9,9 +9,9 @@ COVER = {'amplitude_px': 0.8198,
  'phase_rad': 0.4217,
  'prism_px': 0.8867}
 
-PROVENANCE = {'summary': 'fitted by scripts/calibrate_pepper.py to REFERENCE.md 4.1 (Pepper paper tables 1-3)',
+PROVENANCE = {'summary': 'fitted by tools/calibrate_pepper.py to Bauer et al. 2019 (IEEE Access 7), tables 1-3',
  'units': 'pixels of the 640 x 480 IR image; field as in structured_light.CoverParams',
- 'script': 'scripts/calibrate_pepper.py --write',
+ 'script': 'tools/calibrate_pepper.py --install',
  'scenes': ['pepper_whiteboard_1.0m',
             'pepper_whiteboard_1.5m',
             'pepper_whiteboard_2.0m',
