@@ -1,9 +1,9 @@
 """Benchmark: depth-to-colour alignment (:func:`simsensors.geometry.register_depth`) on the stereo cameras'
 grids, warm, in one run: the footprint (librealsense ``align``) registration the stereo cameras use with
 ``align_to_rgb`` against the nearest-pixel registration (the named baseline), and the share of the colour
-grid each fills; and the compiled footprint registration (stop 17) against the vectorised numpy version it
-replaced (``geometry._register_depth_numpy``, ``np.minimum.at`` scatter), with a check that both give the same
-map.
+grid each fills; and the compiled footprint registration against the vectorised numpy version it replaced
+(the oracle ``tests/oracles/geometry_numpy.register_depth``, ``np.minimum.at`` scatter), with a check that both
+give the same map.
 
 Usage::
 
@@ -17,8 +17,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
+from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))   # the numpy oracles: tests/oracles
 
 
 def _depth(K, rng):
@@ -37,7 +41,9 @@ def _median_time(fn, repeat):
 
 
 def main(argv=None):
-    from simsensors.geometry import _register_depth_numpy, register_depth
+    from oracles.geometry_numpy import register_depth as register_depth_numpy
+
+    from simsensors.geometry import register_depth
     from simsensors.scene.camera import Intrinsics
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -54,9 +60,9 @@ def main(argv=None):
         T[0, 3] = -dx
         t_f = _median_time(lambda: register_depth(d, Kd, Kc, T, footprint=True), a.repeat)
         t_n = _median_time(lambda: register_depth(d, Kd, Kc, T), a.repeat)
-        t_np = _median_time(lambda: _register_depth_numpy(d, Kd, Kc, T, True), a.repeat)
+        t_np = _median_time(lambda: register_depth_numpy(d, Kd, Kc, T, True), a.repeat)
         same = bool(np.array_equal(register_depth(d, Kd, Kc, T, footprint=True),
-                                   _register_depth_numpy(d, Kd, Kc, T, True), equal_nan=True))
+                                   register_depth_numpy(d, Kd, Kc, T, True), equal_nan=True))
         out[name] = {"nearest_s": round(t_n, 4), "footprint_s": round(t_f, 4),
                      "ratio_footprint_vs_nearest": round(t_f / t_n, 2),
                      "numpy_footprint_s": round(t_np, 4),

@@ -3,21 +3,26 @@
 Usage::
 
     python benchmarks/bench_stereo.py [--repeat 3] [--threads 2] [--scene NAME] [--sensors d415,oak_d_lite]
-        [--subsurface] [--filters] [--stop5] [--projector] [--census] [--denoise] [--align]
+        [--subsurface] [--filters] [--projector] [--denoise] [--align]
 
 Targets (issue 6): D415 <= 2 s warm, OAK-D-Lite <= 1 s warm, on 2 cores. The breakdown is taken from the
 renderer's per-imager timings and the sensor's processing timings: render left (truth + image), render
 right, match (cost/aggregation, checks, sub-pixel refinement), filters (matcher speckle/median +
 post-processing), other (exposure/noise, flags, scene conversion). Median over the repeats after one warm-up capture. Also reports
 the process CPU time (``cpu_s``, all threads) and the host load average, since wall times on a shared
-host grow with other processes' load.
+host grow with other processes' load. The baselines of ``--denoise`` and ``--filters`` are the numpy oracles
+of ``tests/oracles`` (this script puts ``tests/`` on ``sys.path``).
 """
 from __future__ import annotations
 
 import argparse
 import json
 import statistics
+import sys
 import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))   # the numpy oracles: tests/oracles
 
 
 def _scene(name):
@@ -65,21 +70,13 @@ def main():
                          "against off (baseline: the same capture with the wood's coefficients ignored)")
     ap.add_argument("--filters", action="store_true",
                     help="also time the D415's spatial filter on one frame's disparity (1/32 px): the compiled "
-                         "recursive passes against the numpy recursion they replaced (stop 9), in this run")
-    ap.add_argument("--stop5", action="store_true",
-                    help="also time the OAK-D-Lite with the stop-5 code paths (plane-major (D, H, W) matcher "
-                         "volumes, the aov integrator wrapped around the radiance render) against the current "
-                         "ones, in this run")
+                         "recursive passes against the numpy recursion they replaced (the oracle), in this run")
     ap.add_argument("--projector", action="store_true",
-                    help="also time the D415 frame with the stop-9 projector texture (an RGB bitmap built on every "
-                         "capture) against the current one (one channel, built once per pattern), in this run")
+                    help="also time the D415 frame with an RGB projector texture built on every capture (the "
+                         "baseline) against the current one (one channel, built once per pattern), in this run")
     ap.add_argument("--denoise", action="store_true",
                     help="also time the OAK-D-Lite frame with the denoiser's numpy input preparation and "
-                         "remodulation (until stop 10: the baseline) against the compiled ones, in this run")
-    ap.add_argument("--census", action="store_true",
-                    help="also time the D415 frame's census matcher on plane-major (D, H, W) volumes (the only "
-                         "path for blocks > 1 until stop 9: the baseline) against the pixel-major kernels, and "
-                         "the stop-9 default cost (OpenCV SGBM), in this run")
+                         "remodulation (the oracle: the baseline) against the compiled ones, in this run")
     ap.add_argument("--align", action="store_true",
                     help="also time both sensors on the study's wooden board at 1 m with align_to_rgb=True (the "
                          "thesis' capture mode under --roi segment: colour render + depth registration) against "
@@ -102,10 +99,6 @@ def main():
     extra = {}
     if a.subsurface:
         extra["subsurface"] = bench_subsurface(a.repeat)
-    if a.stop5:
-        extra["oak_stop5"] = bench_oak_stop5(scene, a.repeat)
-    if a.census:
-        extra["d415_census"] = bench_d415_census(scene, a.repeat)
     if a.projector:
         extra["d415_projector_texture"] = bench_projector_texture(scene, a.repeat)
     if a.denoise:
@@ -156,47 +149,6 @@ def bench_subsurface(repeat):
             "ratio_on_off": round(res["on"] / res["off"], 3)}
 
 
-def bench_oak_stop5(scene, repeat):
-    """OAK-D-Lite frame with the stop-5 paths (baseline) against the current ones, alternating in one run."""
-    import simsensors.render.mitsuba_backend as mb
-    from simsensors.sensors import stereo
-    res = {}
-    try:
-        for label, flag in (("stop5", False), ("current", True), ("stop5_again", False)):
-            stereo.PIXEL_MAJOR = mb.SEPARATE_FEATURE_RENDER = flag
-            res[label] = bench("oak_d_lite", scene, repeat)["median_s"]
-    finally:
-        stereo.PIXEL_MAJOR = mb.SEPARATE_FEATURE_RENDER = True
-    base = min(res["stop5"]["total"], res["stop5_again"]["total"])
-    return {"baseline_s": base, "current_s": res["current"]["total"],
-            "ratio_current_baseline": round(res["current"]["total"] / base, 3), "breakdowns": res}
-
-
-def bench_d415_census(scene, repeat):
-    """D415 frame: census on (D, H, W) volumes (baseline), census on the pixel-major kernels (current), and
-    the SGBM cost (the stop-9 default), alternating in one run; the two census paths' depths are compared
-    (bit for bit the same algorithm)."""
-    import numpy as np
-    import simsensors as ss
-    from simsensors.sensors import stereo
-    res, depth = {}, {}
-    try:
-        for label, pm, cost in (("plane_major", False, "census"), ("pixel_major", True, "census"),
-                                ("sgbm", True, "sad"), ("plane_major_again", False, "census")):
-            stereo.PIXEL_MAJOR = pm
-            res[label] = bench("d415", scene, repeat, matcher_cost=cost)["median_s"]
-            if cost == "census":
-                depth[label] = ss.make_sensor("d415").capture(scene, seed=repeat).depth_m
-    finally:
-        stereo.PIXEL_MAJOR = True
-    base = min(res["plane_major"]["match"], res["plane_major_again"]["match"])
-    return {"baseline_match_s": base, "current_match_s": res["pixel_major"]["match"],
-            "ratio_match_current_baseline": round(res["pixel_major"]["match"] / base, 3),
-            "sgbm_total_s": res["sgbm"]["total"], "census_total_s": res["pixel_major"]["total"],
-            "depth_equal": bool(np.array_equal(depth["plane_major"], depth["pixel_major"], equal_nan=True)),
-            "breakdowns": res}
-
-
 def _baseline_vs_current(sensor_name, scene, repeat, module, attr, baseline_fn):
     """``sensor_name``'s frame with ``module.attr`` replaced by ``baseline_fn`` (baseline, timed before and after)
     against the current ``module.attr``, alternating in one run; the depth of one capture of each is
@@ -220,8 +172,8 @@ def _baseline_vs_current(sensor_name, scene, repeat, module, attr, baseline_fn):
 
 
 def bench_projector_texture(scene, repeat):
-    """D415 frame with the projector's texture as until stop 9 (an RGB bitmap of the 2680 x 1560 pattern,
-    built on every capture: the baseline) against the cached one-channel texture, alternating in one run;
+    """D415 frame with the projector's texture as an RGB bitmap of the 2680 x 1560 pattern, built on every
+    capture (the baseline), against the cached one-channel texture, alternating in one run;
     the depth of one capture of each is compared (the textures evaluate to the same values)."""
     import numpy as np
     import simsensors.render.mitsuba_backend as mb
@@ -234,18 +186,23 @@ def bench_projector_texture(scene, repeat):
 
 
 def bench_oak_denoise(scene, repeat):
-    """OAK-D-Lite frame with the renderer's denoiser glue in numpy (``denoise._denoise_aov_image_numpy``, the
-    code until stop 10: the baseline) against the compiled preparation and remodulation
-    (``denoise.denoise_aov_image``), alternating in one run; the depth of one capture of each is compared."""
+    """OAK-D-Lite frame with the renderer's denoiser glue in numpy (the oracle
+    ``tests/oracles/denoise_numpy.denoise_aov_image``: the baseline) against the compiled preparation and
+    remodulation (``denoise.denoise_aov_image``), alternating in one run; the depth of one capture of each is
+    compared."""
+    from oracles import denoise_numpy
+
     import simsensors.render.denoise as dn
-    return _baseline_vs_current("oak_d_lite", scene, repeat, dn, "denoise_aov_image", dn._denoise_aov_image_numpy)
+    return _baseline_vs_current("oak_d_lite", scene, repeat, dn, "denoise_aov_image", denoise_numpy.denoise_aov_image)
 
 
 def bench_spatial_filter(scene, repeat):
     """The D415's default spatial filter (2 iterations, 4 directional passes each) on the disparity of one
-    1280 x 720 frame: compiled passes (``postprocess._recursive_pass``) against the numpy recursion
-    (``_recursive_pass_numpy``, the implementation before stop 9), same input, outputs compared."""
+    1280 x 720 frame: compiled passes (``postprocess._recursive_pass``) against the numpy recursion they
+    replaced (the oracle ``tests/oracles/postprocess_numpy.recursive_pass``), same input, outputs compared."""
     import numpy as np
+    from oracles import postprocess_numpy
+
     import simsensors as ss
     from simsensors.sensors import postprocess as pp
     s = ss.make_sensor("d415")
@@ -257,7 +214,7 @@ def bench_spatial_filter(scene, repeat):
         return pp._spatial_recursive(img0.copy(), p.spatial_alpha, p.spatial_delta, p.spatial_iterations, 0, pass_fn)
 
     out = {}
-    for name, fn in (("numpy", pp._recursive_pass_numpy), ("compiled", pp._recursive_pass)):
+    for name, fn in (("numpy", postprocess_numpy.recursive_pass), ("compiled", pp._recursive_pass)):
         run(fn)                                                   # warm-up (JIT cache load)
         ts = []
         for _ in range(repeat):

@@ -1,7 +1,7 @@
 """Compiled (numba) kernel of :func:`simsensors.geometry.register_depth`: the forward projection with a z-buffer,
 one source pixel at a time.
 
-The vectorised numpy version it replaces (kept as ``geometry._register_depth_numpy``, the tests' reference)
+The vectorised numpy version it replaced (the tests' oracle, ``tests/oracles/geometry_numpy.py``)
 scattered with ``np.minimum.at``, which costs about 0.1 us per write and made registering a 1280 x 720
 D415 depth map onto its colour camera about 0.7 s of every ``align_to_rgb`` capture. Same arithmetic in
 float64 and in the same order as the numpy version (corners at -0.5 / +0.5 / 0 pixel, transform, projection,

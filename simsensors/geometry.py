@@ -243,59 +243,10 @@ def register_depth(depth_m: np.ndarray, K_src, K_dst, T_dst_src: np.ndarray | No
         raise ValueError(f"T_dst_src must be (4, 4), got {T.shape}")
     if T is not None and not np.all(np.isfinite(T)):
         raise ValueError("T_dst_src must be finite, got NaN or infinite entries")
-    from ._geometry_kernels import register_depth_kernel
+    from ._geometry_kernels import register_depth_kernel  # deferred: numba (0.35 s) loads on first use
     out = register_depth_kernel(np.ascontiguousarray(d), np.array([K_src.fx, K_src.fy, K_src.cx, K_src.cy], float),
                                 np.array([K_dst.fx, K_dst.fy, K_dst.cx, K_dst.cy], float),
                                 np.eye(4) if T is None else np.ascontiguousarray(T), T is not None,
                                 int(K_dst.height), int(K_dst.width), bool(footprint), float(FOOTPRINT_SLACK_PX))
     out[~np.isfinite(out)] = np.nan
     return out.reshape(K_dst.height, K_dst.width).astype(np.float32)
-
-
-def _register_depth_numpy(d, K_src, K_dst, T, footprint):
-    """The vectorised numpy version of :func:`register_depth` (until stop 17), past its argument checks: the
-    tests' reference for the compiled kernel (``T`` None for the identity)."""
-    H, W = K_dst.height, K_dst.width
-    out = np.full(H * W, np.inf)
-    if footprint:
-        vv, uu = np.nonzero(np.isfinite(d) & (d > 0))
-        z = d[vv, uu]
-        corners = []
-        for off in (-0.5, 0.5, 0.0):
-            q = np.stack([(uu + off - K_src.cx) / K_src.fx * z, (vv + off - K_src.cy) / K_src.fy * z, z], axis=1)
-            if T is not None:
-                q = transform_points(T, q)
-            corners.append(q)
-        front = (corners[0][:, 2] > 0) & (corners[1][:, 2] > 0) & (corners[2][:, 2] > 0)
-        qa, qb, qc = (c[front] for c in corners)
-        zc = qc[:, 2]
-        ua, ub = K_dst.fx * qa[:, 0] / qa[:, 2] + K_dst.cx, K_dst.fx * qb[:, 0] / qb[:, 2] + K_dst.cx
-        va, vb = K_dst.fy * qa[:, 1] / qa[:, 2] + K_dst.cy, K_dst.fy * qb[:, 1] / qb[:, 2] + K_dst.cy
-        # destination pixel centres (integers) inside [lo, hi), widened by FOOTPRINT_SLACK_PX so that the
-        # sliver between two neighbours' footprints (each projected at its own depth) leaves no hole; none
-        # inside: the nearest one. Overlaps go to the nearest depth (z-buffer)
-        e = FOOTPRINT_SLACK_PX
-        u0, u1 = np.ceil(np.minimum(ua, ub) - e), np.ceil(np.maximum(ua, ub) + e) - 1
-        v0, v1 = np.ceil(np.minimum(va, vb) - e), np.ceil(np.maximum(va, vb) + e) - 1
-        uc, vc = np.rint(0.5 * (ua + ub)), np.rint(0.5 * (va + vb))
-        u0, u1 = np.where(u1 < u0, uc, u0), np.where(u1 < u0, uc, u1)
-        v0, v1 = np.where(v1 < v0, vc, v0), np.where(v1 < v0, vc, v1)
-        span_u = int(np.max(u1 - u0, initial=0)) + 1
-        span_v = int(np.max(v1 - v0, initial=0)) + 1
-        for dv in range(span_v):
-            for du in range(span_u):
-                u, v = (u0 + du).astype(np.int64), (v0 + dv).astype(np.int64)
-                ok = (u <= u1) & (v <= v1) & (u >= 0) & (u < W) & (v >= 0) & (v < H)
-                np.minimum.at(out, v[ok] * W + u[ok], zc[ok])
-        out[~np.isfinite(out)] = np.nan
-        return out.reshape(H, W).astype(np.float32)
-    p = backproject(d, K_src)
-    if T is not None:
-        p = transform_points(T, p)
-    p = p[p[:, 2] > 0]
-    u = np.rint(K_dst.fx * p[:, 0] / p[:, 2] + K_dst.cx).astype(np.int64)
-    v = np.rint(K_dst.fy * p[:, 1] / p[:, 2] + K_dst.cy).astype(np.int64)
-    inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
-    np.minimum.at(out, v[inside] * W + u[inside], p[inside, 2])
-    out[~np.isfinite(out)] = np.nan
-    return out.reshape(H, W).astype(np.float32)

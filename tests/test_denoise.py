@@ -301,7 +301,9 @@ def test_compiled_aov_denoiser_equals_its_numpy_reference():
     bit, with conductors left out, a centre shape index that disagrees on some pixels, sky, mixed pixels and
     too-dark albedo; and the filter really ran (the planes' noise fell)."""
     from simsensors.geometry import pixel_rays_cam
-    from simsensors.render.denoise import _denoise_aov_image_numpy, denoise_aov_image
+    from oracles.denoise_numpy import denoise_aov_image as denoise_aov_image_numpy
+
+    from simsensors.render.denoise import denoise_aov_image
     from simsensors.scene.camera import Intrinsics
     K = Intrinsics(W, H, 100.0, 100.0, W / 2 - 0.5, H / 2 - 0.5)
     rays = pixel_rays_cam(K).astype(np.float32)
@@ -314,7 +316,7 @@ def test_compiled_aov_denoiser_equals_its_numpy_reference():
     centre[80:90, 100:120] = 1.0                                    # disagrees with the averaged index 2 there
     for ex, ce in ((excluded, centre), (None, None), (excluded, None)):
         a = denoise_aov_image(img, rays, inv_cos, 1e-3, R, ex, ce)
-        b = _denoise_aov_image_numpy(img, rays, inv_cos, 1e-3, R, ex, ce)
+        b = denoise_aov_image_numpy(img, rays, inv_cos, 1e-3, R, ex, ce)
         assert a.shape == (H, W, 3) and a.dtype == np.float32
         assert np.array_equal(a, b, equal_nan=True)
     # the edge cases of row 110: which pixels were filtered (output differs from the raw radiance)

@@ -107,7 +107,9 @@ def test_register_depth_kernel_matches_the_numpy_version(footprint):
     a camera so close that some footprints reach far outside the destination image."""
     from scipy.spatial.transform import Rotation
 
-    from simsensors.geometry import _register_depth_numpy, register_depth
+    from oracles.geometry_numpy import register_depth as register_depth_numpy
+
+    from simsensors.geometry import register_depth
     rng = np.random.default_rng(3)
     T = np.eye(4)
     T[:3, :3] = Rotation.from_euler("xyz", [0.3, -0.5, 0.2], degrees=True).as_matrix()
@@ -123,7 +125,7 @@ def test_register_depth_kernel_matches_the_numpy_version(footprint):
     for dep, K1, K2, TT in ((d, Ks, Kd, T), (d, Ks, Kd, None), (coarse, Kc, Kf, None), (coarse, Kc, Kf, T),
                             (near, Intrinsics.from_fov(60, 40, 60.0), Intrinsics.from_fov(60, 40, 60.0), T)):
         got = register_depth(dep, K1, K2, TT, footprint=footprint)
-        ref = _register_depth_numpy(np.asarray(dep, float), K1, K2, TT, footprint)
+        ref = register_depth_numpy(np.asarray(dep, float), K1, K2, TT, footprint)
         assert got.dtype == np.float32 and got.shape == (K2.height, K2.width)
         np.testing.assert_array_equal(np.isnan(got), np.isnan(ref))
         np.testing.assert_array_equal(got[~np.isnan(got)], ref[~np.isnan(ref)])

@@ -1,6 +1,7 @@
 """Shared stereo core: disparity <-> depth, min-Z, the matcher on synthetic pairs, post-processing filters."""
 import numpy as np
 import pytest
+from oracles import postprocess_numpy
 
 from simsensors.frame import Invalid
 from simsensors.sensors import postprocess as pp
@@ -250,7 +251,7 @@ def test_spatial_pass_kernel_is_the_numpy_recursion_bit_for_bit(reverse, fill, a
     img[5, :8] = img[4, :8] + np.float32(0.7)        # steps of exactly float32(delta) where delta = 0.7
     a, b = img.copy(), img.copy()
     pp._recursive_pass(a, alpha, delta, reverse, fill)
-    pp._recursive_pass_numpy(b, alpha, delta, reverse, fill)
+    postprocess_numpy.recursive_pass(b, alpha, delta, reverse, fill)
     assert np.array_equal(a, b, equal_nan=True)
     assert not np.array_equal(a, img, equal_nan=True)   # it did filter
     with pytest.raises(ValueError, match="float32"):

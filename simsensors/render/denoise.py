@@ -3,7 +3,7 @@
 Why: a real camera's image noise is photon shot noise and read noise (a few DN); a path-traced image at the
 few samples per pixel a study can afford carries far more Monte Carlo noise from light sampling (measured on
 the study's wood board at 3 m, 640 x 480, 8 spp, direct light: 37 % of the mean per pixel, against 5 % of
-texture contrast; ``scripts/render_noise_check.py``). That noise differs between the two views of a stereo
+texture contrast; ``render_noise_check`` in docs/probes.md). That noise differs between the two views of a stereo
 pair and would dominate any passive matcher; it is not a property of the device.
 
 How (the standard "demodulate, filter, remodulate" scheme of real-time denoisers, e.g. SVGF, Schied et al.
@@ -32,6 +32,7 @@ import math
 import numpy as np
 from numba import njit
 
+from .. import _parallel as par
 from .._arrays import empty_at as _empty_at
 
 __all__ = ["atrous_shading_filter", "atrous_linear_filter", "atrous_linear_weights", "denoise_demodulated"]
@@ -59,10 +60,11 @@ def atrous_shading_filter(shading, points_cam, normals, shape_id, iterations: in
     (H, W) float32 filtered shading (NaN kept).
 
     The a-trous steps run in compiled kernels (numba) with numpy's own ``exp`` on their weights' exponents,
-    equal bit for bit to the numpy reference :func:`_atrous_shading_filter_numpy` (tests/test_sgm_kernels.py).
+    equal bit for bit to the numpy reference they replaced (``tests/oracles/denoise_numpy.py``, checked in
+    ``tests/test_sgm_kernels.py``). ``plane_tol`` is taken in float32.
     """
     S, valid, sid, nx, ny, nz, px, py, pz, plane_c, inv_tol, power = _prepare(
-        shading, points_cam, normals, shape_id, plane_tol, normal_power, compiled=True)
+        shading, points_cam, normals, shape_id, plane_tol, normal_power)
     cur = np.where(valid, S, 0.0).astype(np.float32)
     H, W = S.shape
     # the arrays the kernels store to start at other offsets within a 4 KiB page than the ones they load
@@ -86,48 +88,26 @@ def atrous_shading_filter(shading, points_cam, normals, shape_id, iterations: in
             _atrous_exponents(E, step, nx, ny, nz, px, py, pz, plane_c, inv_tol, y0, y1)
             np.exp(E[:, y0:y1], out=E[:, y0:y1])   # numpy's exp, as the reference (its SIMD exp is not libm's)
             _atrous_accumulate(E, step, cur, validf, sid, nx, ny, nz, power, _B3, acc, wsum, rows[k], out, y0, y1)
-        _run_bands(band, bands)
+        par.run_indexed(band, bands)
         cur = out
     return np.where(valid, cur, S).astype(np.float32)
 
 
 def _bands(H: int) -> list:
     """Row bands for the a-trous steps: one per thread of OpenCV's setting (study workers: 1)."""
-    from ..sensors.sgm_kernels import _split, thread_budget
-    return _split(H, max(1, min(thread_budget(), H // 32)))
+    return par.row_bands(H)
 
 
-def _run_bands(fn, bands):
-    if len(bands) == 1:
-        fn(0, *bands[0])
-        return
-    from concurrent.futures import ThreadPoolExecutor
-    with ThreadPoolExecutor(len(bands)) as ex:
-        for f in [ex.submit(fn, k, a, b) for k, (a, b) in enumerate(bands)]:
-            f.result()
-
-
-def _prepare(shading, points_cam, normals, shape_id, plane_tol, normal_power, compiled=False):
-    """Validity, per-pixel normal / point components, tangent-plane constants. ``compiled``: one kernel
-    pass (:func:`_prepare_kernel`, the same float32 operations) where ``plane_tol`` is a Python number
-    (numpy then computes ``plane_tol * float32`` in float32)."""
+def _prepare(shading, points_cam, normals, shape_id, plane_tol, normal_power):
+    """Validity, per-pixel normal / point components, tangent-plane constants: one kernel pass
+    (:func:`_prepare_kernel`, float32 operations; ``plane_tol`` in float32)."""
     S = np.asarray(shading, np.float32)
-    H, W = S.shape
     P = np.asarray(points_cam, np.float32)
     N = np.asarray(normals, np.float32)
     sid = np.asarray(shape_id)
-    if compiled and type(plane_tol) in (float, int) and S.size:
-        valid, nx, ny, nz, px, py, pz, plane_c, inv_tol = _prepare_kernel(
-            np.ascontiguousarray(S), np.ascontiguousarray(P), np.ascontiguousarray(N), np.float32(plane_tol))
-        sid = np.where(valid, sid, -1)
-    else:
-        valid = np.isfinite(S) & np.all(np.isfinite(P), axis=-1) & np.all(np.isfinite(N), axis=-1)
-        sid = np.where(valid, sid, -1)
-        nx, ny, nz = (np.where(valid, N[..., k], 0.0).astype(np.float32) for k in range(3))
-        px, py, pz = (np.where(valid, P[..., k], 0.0).astype(np.float32) for k in range(3))
-        plane_c = nx * px + ny * py + nz * pz                         # n . p of each pixel's tangent plane
-        inv_tol = np.where(valid, 1.0 / (plane_tol * np.maximum(np.sqrt(px * px + py * py + pz * pz), 1e-6)),
-                           0.0).astype(np.float32)
+    valid, nx, ny, nz, px, py, pz, plane_c, inv_tol = _prepare_kernel(
+        np.ascontiguousarray(S), np.ascontiguousarray(P), np.ascontiguousarray(N), np.float32(plane_tol))
+    sid = np.where(valid, sid, -1)
     power = normal_power_exponent(normal_power)
     return S, valid, sid, nx, ny, nz, px, py, pz, plane_c, inv_tol, power
 
@@ -260,40 +240,6 @@ def _atrous_accumulate(E, step, cur, validf, sid, nx, ny, nz, power, b3, acc, ws
             out[y, x] = np.float32(acc[y, x] / max(ws, np.float32(1e-12))) if ws > 0 else cur[y, x]
 
 
-def _atrous_shading_filter_numpy(shading, points_cam, normals, shape_id, iterations: int = 4,
-                                 plane_tol: float = 0.003, normal_power: float = 64.0):
-    """Numpy reference of :func:`atrous_shading_filter` (tests)."""
-    S, valid, sid, nx, ny, nz, px, py, pz, plane_c, inv_tol, power = _prepare(
-        shading, points_cam, normals, shape_id, plane_tol, normal_power)
-    H, W = S.shape
-    cur = np.where(valid, S, 0.0).astype(np.float32)
-    for it in range(int(iterations)):
-        step = 2 ** it
-        acc = np.zeros((H, W), np.float32)
-        wsum = np.zeros((H, W), np.float32)
-        for dy, ky in zip((-step, 0, step), _B3):
-            for dx, kx in zip((-step, 0, step), _B3):
-                k = np.float32(ky * kx)
-                if dy == 0 and dx == 0:
-                    acc += k * cur
-                    wsum += k * valid
-                    continue
-                # c: centre pixels [y, x]; q: their neighbours [y + dy, x + dx]
-                c = (slice(max(0, -dy), H - max(0, dy)), slice(max(0, -dx), W - max(0, dx)))
-                q = (slice(max(0, dy), H - max(0, -dy)), slice(max(0, dx), W - max(0, -dx)))
-                n0x, n0y, n0z = nx[c], ny[c], nz[c]
-                dot = np.maximum(n0x * nx[q] + n0y * ny[q] + n0z * nz[q], 0.0)
-                for _ in range(power):
-                    dot *= dot
-                dist = (n0x * px[q] + n0y * py[q] + n0z * pz[q] - plane_c[c]) * inv_tol[c]
-                w = np.exp(-(dist * dist)) * dot * k
-                w[sid[c] != sid[q]] = 0.0
-                acc[c] += w * cur[q]
-                wsum[c] += w
-        cur = np.where(wsum > 0, acc / np.maximum(wsum, 1e-12), cur).astype(np.float32)
-    return np.where(valid, cur, S).astype(np.float32)
-
-
 def denoise_demodulated(radiance, albedo, points_cam, normals, shape_id, iterations: int = 4,
                         min_albedo: float = 0.02, **kw):
     """``albedo * filtered(radiance / albedo)`` where the albedo is at least ``min_albedo``; raw elsewhere.
@@ -328,13 +274,11 @@ def denoise_aov_image(img, rays_cam, inv_cos, near_clip_m: float, R_world_cam, s
     ``shape_excluded[i]`` is False (conductors), and its albedo mean is at least ``min_albedo``; every
     other pixel keeps its radiance. Returns (H, W, 3) float32.
 
-    Same result, bit for bit, as the numpy reference :func:`_denoise_aov_image_numpy` (tests/test_denoise.py),
-    in half the time of the numpy glue it replaces (0.05 s instead of 0.10 s per 640 x 480 view, filter
-    included; ``benchmarks/bench_stereo.py --denoise``). Against that glue (``_denoised`` until stop 10) two
-    things can differ: the camera-frame normals in the last float32 bit where the camera's rotation is not
-    axis-aligned (BLAS summed ``n_world @ R`` in another order), and ``centre_shape_index`` is compared
-    rounded (the renderer's 1-spp centre render gives whole numbers, so not there). The quick study came out
-    the same row for row.
+    Same result, bit for bit, as the numpy reference it replaced (``tests/oracles/denoise_numpy.py``, checked
+    in ``tests/test_denoise.py``), in half its time (0.05 s instead of 0.10 s per 640 x 480 view, filter
+    included; ``benchmarks/bench_stereo.py --denoise``). The camera-frame normal is ``R^T n_world`` summed
+    term by term in a fixed order (``n_world @ R`` through BLAS differs in the last float32 bit for a general
+    rotation).
     """
     x = np.ascontiguousarray(img, np.float32)
     if x.ndim != 3 or x.shape[2] < 11:
@@ -431,37 +375,6 @@ def _remodulate_kernel(x, Sf, ok):
     return out
 
 
-def _denoise_aov_image_numpy(img, rays_cam, inv_cos, near_clip_m: float, R_world_cam, shape_excluded=None,
-                             centre_shape_index=None, iterations: int = 4, min_albedo: float = 0.02, **kw):
-    """Numpy reference of :func:`denoise_aov_image` (the renderer's glue until stop 10; tests)."""
-    img = np.asarray(img, np.float32)
-    L, A = img[..., 0:3], img[..., 3:6]
-    depth = img[..., 6]
-    n_world = img[..., 7:10]
-    sidx = img[..., 10]
-    hit = depth > 0
-    rng_m = depth + np.float32(near_clip_m) * np.asarray(inv_cos, np.float32)
-    P = np.asarray(rays_cam, np.float32) * rng_m[..., None]
-    R = np.asarray(R_world_cam, np.float32)[:3, :3]
-    # n_cam = R^T n_world, summed in this order (the stop-10 glue's ``n_world @ R`` went through BLAS, whose
-    # order differs in the last float32 bit for a general rotation)
-    n = np.stack([(n_world[..., 0] * R[0, j] + n_world[..., 1] * R[1, j]) + n_world[..., 2] * R[2, j]
-                  for j in range(3)], axis=-1)
-    norm = np.linalg.norm(n, axis=-1)
-    pure = hit & (norm > 0.99) & (np.abs(sidx - np.round(sidx)) < 1e-3)
-    if shape_excluded is not None:
-        excl = np.asarray(shape_excluded, bool).reshape(-1)
-        with np.errstate(invalid="ignore"):            # NaN casts to INT64_MIN, clipped to 0 (as until stop 10)
-            sid_i = np.clip(np.round(sidx).astype(np.int64), 0, len(excl) - 1)
-        pure &= ~excl[sid_i]
-    if centre_shape_index is not None:
-        pure &= np.round(sidx) == np.round(np.asarray(centre_shape_index))
-    n = n / np.maximum(norm, 1e-12)[..., None]
-    n[~pure] = np.nan
-    sid = np.where(pure, np.round(sidx), -1).astype(np.int64)
-    return denoise_demodulated(L, np.where(pure[..., None], A, 0.0), P, n, sid, iterations, min_albedo, **kw)
-
-
 def atrous_linear_weights(points_cam, normals, valid, iterations: int = 5, plane_tol: float = 0.003,
                           normal_power: float = 64.0, shape_id=None):
     """The geometric weights of :func:`atrous_linear_filter`, computed once for any number of filterings
@@ -494,7 +407,7 @@ def atrous_linear_weights(points_cam, normals, valid, iterations: int = 5, plane
     for it in range(n_it):
         def band(k, y0, y1, it=it):
             _atrous_weights_step(V, sid, pts, nrm, inv_tol, power, 2 ** it, taps[it], wsum[it], y0, y1)
-        _run_bands(band, bands)
+        par.run_indexed(band, bands)
     return V, taps, wsum
 
 
@@ -539,7 +452,7 @@ def atrous_linear_filter(channels, points_cam=None, normals=None, valid=None, it
     for it in range(taps.shape[0]):
         def band(k, y0, y1, cur=cur, nxt=nxt, it=it):
             _atrous_apply_step(cur, nxt, V, taps[it], wsum[it], 2 ** it, y0, y1)
-        _run_bands(band, bands)
+        par.run_indexed(band, bands)
         cur, nxt = nxt, cur
     return [np.where(V, cur[..., i], C[i]).astype(np.float32) for i in range(len(C))]
 

@@ -437,9 +437,6 @@ def _path(mi, imager, request):
 
 #: the feature channels the Monte Carlo denoiser reads (:func:`_denoised`)
 _DENOISE_AOVS = "alb:albedo,dd:depth,nn:sh_normal,si:shape_index"
-#: render the denoiser's features apart from the radiance (False: the aov integrator wrapped around the
-#: radiance integrator, the stop-5 path that benchmarks/bench_stereo.py --stop5 times against)
-SEPARATE_FEATURE_RENDER = True
 
 
 def _images(mi, mis, imager, request, lut=None, centre_shape_index=None):
@@ -454,13 +451,11 @@ def _images(mi, mis, imager, request, lut=None, centre_shape_index=None):
             raise ValueError(f"imager {imager.name!r}: denoise works with the 'direct' and 'path' integrators, "
                              f"not {imager.integrator!r}")
         aov = mi.load_dict({"type": "aov", "aovs": _DENOISE_AOVS})
-        if not SEPARATE_FEATURE_RENDER:
-            integ, aov = mi.load_dict({"type": "aov", "aovs": _DENOISE_AOVS, "integrator": integ}), None
     sampler = getattr(imager, "sampler", "independent")
     sensor = _sensor(mi, imager, imager.spp, sampler={"type": sampler, "sample_count": imager.spp})
     seed = (int(request.seed) * 1000003 + sum(map(ord, imager.name))) % (2 ** 31)
     img = np.array(mi.render(mis, sensor=sensor, integrator=integ, spp=imager.spp, seed=seed), dtype=np.float32)
-    if denoise and aov is not None:
+    if denoise:
         # the AOVs in a render of their own, same sensor, sampler and seed: the channels of the aov integrator
         # wrapped around ``integ`` (it draws no samples of its own), the radiance and shape index bit for bit,
         # albedo / depth / normal to float32 rounding (tests/test_denoise.py),
@@ -468,7 +463,6 @@ def _images(mi, mis, imager, request, lut=None, centre_shape_index=None):
         # its two parts, measured with Mitsuba 3.9.1, LLVM, 2 cores)
         feats = np.array(mi.render(mis, sensor=sensor, integrator=aov, spp=imager.spp, seed=seed), dtype=np.float32)
         img = np.concatenate([img[..., :3], feats], axis=-1)
-    if denoise:
         img = _denoised(imager, img, lut, imager.band, centre_shape_index)
     chans = post(img)
     if "radiance" in chans and imager.band == "nir" and chans["radiance"].ndim == 3:

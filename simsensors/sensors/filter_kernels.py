@@ -3,7 +3,7 @@
 
 * :func:`recursive_pass`: one directional pass of the spatial filter's recursive (domain-transform) filter
   along axis 0 of a C-contiguous float32 image, every line at once. Bit for bit the numpy reference
-  ``postprocess._recursive_pass_numpy`` (float32 throughout; ``alpha`` and ``delta`` are float32).
+  it replaced (``tests/oracles/postprocess_numpy.py``; float32 throughout, ``alpha`` and ``delta`` too).
 * :func:`hole_fill`: hole-filling modes 1 ("farest from around") and 2 ("nearest from around"), the
   sequential raster passes of librealsense ``holes_fill_farest`` / ``holes_fill_nearest``. Exact
   neighbour values; the former vectorised numpy version encoded the left-to-right running maximum in

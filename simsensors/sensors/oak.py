@@ -132,13 +132,18 @@ the device than the old default); ``spp=8`` halves the render noise again for st
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
+from ..frame import Invalid
 from . import postprocess as pp
 from .base import Sensor
-from .stereo import ImagerModel, MatcherParams, StereoSensor, disparity_to_depth
+from .imager import ImagerModel
+from .stereo import MatcherParams, StereoSensor, disparity_to_depth
+from .stereo_core import MatchResult, _lr_consistent, _zncc, census_transform, match, sgm_disparities
 
 __all__ = ["OakDLite", "OakDLiteParams", "PRESETS", "oak_match", "census_mean", "penalty_tables"]
 
@@ -299,10 +304,9 @@ class OakDLite(StereoSensor, Sensor):
                              subpixel_refine_iters=p.subpixel_refine_iters, census_window=tuple(p.census_window))
 
     def match_pair(self, left8, right8, mp):
-        """The matcher of ``engine``: ``"depthai"`` -> :func:`oak_match`, ``"shared"`` -> stereo.match."""
+        """The matcher of ``engine``: ``"depthai"`` -> :func:`oak_match`, ``"shared"`` -> ``stereo_core.match``."""
         if self.params.engine == "depthai":
             return oak_match(left8, right8, mp)
-        from .stereo import match
         return match(left8, right8, mp)
 
     def postprocess(self, disparity_px, state):
@@ -332,33 +336,12 @@ def census_mean(img: np.ndarray, window=(7, 9)) -> np.ndarray:
     """Census transform in DepthAI's mean mode (``CensusTransform.enableMeanMode``, default true in
     depthai-core 2.2x): bit k is set where pixel k of the window is darker than the window mean.
     All ``h * w`` pixels contribute (63 bits for 7 x 9). ``(H, W)`` in, ``(H, W)`` uint64 out.
-    Compiled compare (:func:`simsensors.sensors.sgm_kernels.census_bits`); numpy reference
-    :func:`_census_mean_numpy`."""
-    import cv2
-    from .sgm_kernels import census_bits
+    Compiled compare (:func:`simsensors.sensors.sgm_kernels.census_bits`)."""
+    from .sgm_kernels import census_bits        # deferred: numba (0.35 s) and its cached kernels load on use
     h, w = window
     src = np.asarray(img, dtype=np.float32)
     mean = cv2.boxFilter(src, cv2.CV_32F, (w, h), borderType=cv2.BORDER_REPLICATE)
     return census_bits(src, window, ref=mean)
-
-
-def _census_mean_numpy(img: np.ndarray, window=(7, 9)) -> np.ndarray:
-    """Numpy reference of :func:`census_mean` (tests)."""
-    import cv2
-    h, w = window
-    ry, rx = h // 2, w // 2
-    H, W = img.shape
-    src = np.asarray(img, dtype=np.float32)
-    mean = cv2.boxFilter(src, cv2.CV_32F, (w, h), borderType=cv2.BORDER_REPLICATE)
-    pimg = np.pad(src, ((ry, ry), (rx, rx)), mode="edge")
-    out = np.zeros((H, W), np.uint64)
-    bit = 0
-    for dy in range(-ry, ry + 1):
-        for dx in range(-rx, rx + 1):
-            nb = pimg[ry + dy:ry + dy + H, rx + dx:rx + dx + W]
-            out |= (nb < mean).astype(np.uint64) << np.uint64(bit)
-            bit += 1
-    return out
 
 
 def penalty_tables(p1: float, p2: float) -> tuple[np.ndarray, np.ndarray]:
@@ -377,87 +360,21 @@ def penalty_tables(p1: float, p2: float) -> tuple[np.ndarray, np.ndarray]:
     return P1, P2
 
 
-def _sgm_adaptive(C: np.ndarray, guide8: np.ndarray, P1t: np.ndarray, P2t: np.ndarray) -> np.ndarray:
-    """4-path semi-global aggregation of ``C`` (D, H, W) int16 whose penalties at each step come from the
-    tables indexed by |I(p) - I(p - r)| of the reference image (``guide8``, 8-bit). Compiled kernel
-    (:mod:`simsensors.sensors.sgm_kernels`), equal bit for bit to :func:`_sgm_adaptive_numpy`."""
-    from .sgm_kernels import adaptive_penalties, sgm_aggregate
-    P1, P2 = adaptive_penalties(guide8, P1t, P2t)
-    return sgm_aggregate(C, P1, P2)
-
-
-def _sgm_adaptive_numpy(C: np.ndarray, guide8: np.ndarray, P1t: np.ndarray, P2t: np.ndarray) -> np.ndarray:
-    """Numpy reference of :func:`_sgm_adaptive` (tests)."""
-    D, H, W = C.shape
-    g = guide8.astype(np.int16)
-    S = np.zeros((D, H, W), np.int16)
-    Ct = np.ascontiguousarray(C.transpose(0, 2, 1))
-    St = np.zeros((D, W, H), np.int16)
-    for vol, acc, img in ((Ct, St, np.ascontiguousarray(g.T)), (C, S, g)):
-        n = vol.shape[1]
-        for order, step in ((range(n), -1), (range(n - 1, -1, -1), 1)):
-            prev = None
-            for i in order:
-                c = vol[:, i, :]
-                if prev is None:
-                    cur = c.copy()
-                else:
-                    dI = np.abs(img[i] - img[i + step])
-                    p1 = P1t[dI]
-                    p2 = P2t[dI]
-                    m = prev.min(axis=0)
-                    t = np.minimum(prev, m + p2)
-                    np.minimum(t[1:], prev[:-1] + p1, out=t[1:])
-                    np.minimum(t[:-1], prev[1:] + p1, out=t[:-1])
-                    t -= m
-                    cur = t
-                    cur += c
-                acc[:, i, :] += cur
-                prev = cur
-    S += St.transpose(0, 2, 1)
-    return S
-
-
-def _cost_volume(cl, cr, D):
-    """DepthAI matching cost ``min(CTC // 2, 127)`` (D, H, W) int16 of census images; worst CTC 63 where the
-    candidate lies outside the right image (compiled; numpy reference :func:`_cost_volume_numpy`)."""
-    from .sgm_kernels import census_cost_volume
-    return census_cost_volume(cl, cr, D, 0, 63, depthai=True)
-
-
-def _cost_volume_numpy(cl, cr, D):
-    """Numpy reference of :func:`_cost_volume` (tests)."""
-    H, W = cl.shape
-    worst = np.int16(63)
-    C = np.empty((D, H, W), np.int16)
-    for d in range(D):
-        ck = C[d]
-        if d > 0:
-            ck[:, d:] = np.bitwise_count(cl[:, d:] ^ cr[:, :W - d])
-            ck[:, :d] = worst          # no candidate outside the right image: worst cost, excluded below
-        else:
-            ck[:] = np.bitwise_count(cl ^ cr)
-        np.right_shift(ck * np.int16(16), 5, out=ck)       # beta 2: (2 * (CTC << 3)) >> 5
-        np.minimum(ck, np.int16(127), out=ck)
-    return C
-
-
-def _wta_pair(S):
-    """Left and right (``S_R(d, y, x) = S(d, y, x + d)``) winner-take-all disparities of the aggregated
-    volume, no uniqueness test (compiled; numpy reference :func:`_wta_pair_numpy`)."""
-    from .sgm_kernels import wta
-    return wta(S, 0.0, 0), wta(S, 0.0, 0, right=True)
-
-
-def _wta_pair_numpy(S):
-    """Numpy reference of :func:`_wta_pair` (tests)."""
-    from .stereo import _INVALID_COST, _wta_numpy as _wta
-    D, H, W = S.shape
-    SR = np.full_like(S, _INVALID_COST)
-    for d in range(D):
-        if d < W:
-            SR[d, :, :W - d] = S[d, :, d:]
-    return _wta(S, 0.0, 0), _wta(SR, 0.0, 0)
+def _depthai_disparities(left8, right8, mp, adaptive: bool = True, mean_census: bool = True):
+    """Left and right disparities of DepthAI's engine (no uniqueness test): census (mean mode), cost
+    ``min(CTC // 2, 127)`` (worst CTC 63 where the candidate lies outside the right image), 4-path SGM with
+    penalties from :func:`penalty_tables` indexed by the left image's intensity steps (constant with
+    ``adaptive=False``), winner-take-all with parabola sub-pixel: the shared core
+    (:func:`simsensors.sensors.stereo_core.sgm_disparities`)."""
+    from .sgm_kernels import adaptive_penalties  # deferred: numba (0.35 s) and its cached kernels load on use
+    ct = census_mean if mean_census else census_transform
+    cl, cr = ct(left8, mp.census_window), ct(right8, mp.census_window)
+    if adaptive:
+        P1t, P2t = penalty_tables(mp.p1, mp.p2)
+    else:
+        P1t, P2t = np.full(256, int(mp.p1), np.int16), np.full(256, int(mp.p2), np.int16)
+    P1, P2 = adaptive_penalties(left8, P1t, P2t)
+    return sgm_disparities(cl, cr, mp.num_disparities, 0, 63, P1, P2, 0.0, depthai_cost=True)
 
 
 def oak_match(left8, right8, mp, adaptive: bool = True, mean_census: bool = True):
@@ -471,32 +388,16 @@ def oak_match(left8, right8, mp, adaptive: bool = True, mean_census: bool = True
     matcher: ZNCC of the matched windows) -> ``mp.subpixel_bits`` quantisation -> median ``mp.median_kernel``.
     ``adaptive=False`` uses constant penalties, ``mean_census=False`` the centre-pixel census (probes).
 
-    Returns a :class:`~simsensors.sensors.stereo.MatchResult`.
+    Returns a :class:`~simsensors.sensors.stereo_core.MatchResult`.
     """
-    import time as _time
-    import cv2
-    from ..frame import Invalid
-    from .stereo import MatchResult, _INVALID_COST, _lr_consistent, _zncc, census_transform
-    t0 = _time.perf_counter()
+    t0 = time.perf_counter()
     left8 = np.ascontiguousarray(left8, dtype=np.uint8)
     right8 = np.ascontiguousarray(right8, dtype=np.uint8)
     H, W = left8.shape
-    D = mp.num_disparities
-    ct = census_mean if mean_census else census_transform
-    cl, cr = ct(left8, mp.census_window), ct(right8, mp.census_window)
-    C = _cost_volume(cl, cr, D)
-    if adaptive:
-        P1t, P2t = penalty_tables(mp.p1, mp.p2)
-    else:
-        P1t, P2t = np.full(256, int(mp.p1), np.int16), np.full(256, int(mp.p2), np.int16)
-    S = _sgm_adaptive(C, left8, P1t, P2t)
-    for d in range(1, D):
-        S[d, :, :min(d, W)] = _INVALID_COST
-    dl, dr = _wta_pair(S)
-    del S, C
+    dl, dr = _depthai_disparities(left8, right8, mp, adaptive, mean_census)
     raw = dl.copy()
-    tim = {"cost_aggregate": _time.perf_counter() - t0}
-    t1 = _time.perf_counter()
+    tim = {"cost_aggregate": time.perf_counter() - t0}
+    t1 = time.perf_counter()
     reason = np.zeros((H, W), np.uint16)
     reason[~np.isfinite(raw)] |= int(Invalid.LOW_CONFIDENCE)
     if mp.lr_check:
@@ -516,10 +417,10 @@ def oak_match(left8, right8, mp, adaptive: bool = True, mean_census: bool = True
         if mp.median_kernel <= 5:
             med = cv2.medianBlur(dz, mp.median_kernel)
         else:
-            from scipy import ndimage
+            from scipy import ndimage            # deferred: scipy.ndimage is heavy, only for a 7 x 7 median
             med = ndimage.median_filter(dz, size=mp.median_kernel, mode="nearest")
         reason[np.isfinite(dl) & (med <= 0)] |= int(Invalid.FILTERED)
         dl = np.where(med > 0, np.round(med * q) / q, np.nan)
     reason[np.isfinite(dl)] = 0
-    tim["checks_filters"] = _time.perf_counter() - t1
+    tim["checks_filters"] = time.perf_counter() - t1
     return MatchResult(dl.astype(np.float32), conf, reason, raw, tim)

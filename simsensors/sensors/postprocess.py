@@ -31,10 +31,10 @@ Checked against librealsense's source (IntelRealSense/librealsense ``src/proc/sp
   the right neighbour and filled the first and last rows.
 
 The sequential loops (the spatial filter's recursive passes, hole-filling modes 1 and 2) run as numba
-kernels (:mod:`simsensors.sensors.filter_kernels`), the spatial pass bit for bit the numpy recursion kept
-here as ``_recursive_pass_numpy``. On the D415's 1280 x 720 frame the benchmark's "filters" went from
-0.33 s (then also counting the sub-pixel step, about 0.04 s) to 0.04 s (``benchmarks/bench_stereo.py``,
-stop 9; the frame 2.23 -> 2.03 s).
+kernels (:mod:`simsensors.sensors.filter_kernels`), the spatial pass bit for bit the numpy recursion it
+replaced (the tests' oracle, ``tests/oracles/postprocess_numpy.py``). On the D415's 1280 x 720 frame the
+benchmark's "filters" went from 0.33 s (then also counting the sub-pixel step, about 0.04 s) to 0.04 s
+(``benchmarks/bench_stereo.py --filters``; the frame 2.23 -> 2.03 s).
 """
 from __future__ import annotations
 
@@ -62,47 +62,12 @@ PERSISTENCE_RULES = {0: None, 1: (8, 8), 2: (2, 3), 3: (2, 4), 4: (2, 8), 5: (1,
 
 def _recursive_pass(img: np.ndarray, alpha: float, delta: float, reverse: bool, fill_radius: int) -> None:
     """One directional pass of the recursive filter along axis 0 of a C-contiguous float32 image, in place
-    (compiled: :func:`simsensors.sensors.filter_kernels.recursive_pass`, bit for bit
-    :func:`_recursive_pass_numpy`)."""
-    from .filter_kernels import recursive_pass
+    (compiled: :func:`simsensors.sensors.filter_kernels.recursive_pass`)."""
+    from .filter_kernels import recursive_pass   # deferred: numba (0.35 s) loads on first use
 
     if img.dtype != np.float32 or not img.flags.c_contiguous:
         raise ValueError("the recursive pass needs a C-contiguous float32 image")
     recursive_pass(img, np.float32(alpha), np.float32(delta), bool(reverse), int(fill_radius))
-
-
-def _recursive_pass_numpy(img: np.ndarray, alpha: float, delta: float, reverse: bool, fill_radius: int) -> None:
-    """Reference (numpy) of :func:`_recursive_pass`: one directional pass of the domain-transform recursive
-    filter along axis 0, in place.
-
-    ``img`` is C-contiguous with the scan direction first, so each step works on a contiguous line and
-    all lines are filtered at once. A valid pixel whose raw value differs from the previous raw value
-    by less than ``delta`` becomes ``alpha * value + (1 - alpha) * state``; otherwise the state
-    restarts. An invalid pixel (NaN) breaks the chain; with ``fill_radius`` > 0 it takes the state of a
-    valid pixel at most that many pixels back (librealsense's in-pass hole filling)."""
-    n = img.shape[0]
-    order = range(n - 1, -1, -1) if reverse else range(n)
-    state = np.full(img.shape[1], np.nan, img.dtype)
-    prev = state.copy()
-    gap = np.zeros(img.shape[1], np.int32)
-    a = img.dtype.type(alpha)
-    delta = img.dtype.type(delta)                # compared in the image's precision, as the kernel does
-    diff = np.empty_like(state)
-    for j in order:
-        x = img[j].copy()                        # raw input of this step (img[j] is overwritten)
-        np.subtract(prev, x, out=diff)
-        np.abs(diff, out=diff)
-        small = diff < delta                     # False wherever prev or x is NaN
-        filt = np.where(small, state + a * (x - state), x)
-        valid = ~np.isnan(x)
-        if fill_radius > 0:
-            gap = np.where(valid, 0, gap + 1)
-            fill = ~valid & ~np.isnan(state) & (gap <= fill_radius)
-            img[j] = np.where(fill, state, filt)
-        else:
-            img[j] = filt
-        np.copyto(state, filt, where=valid)
-        prev = x
 
 
 def _recursive_rows(x: np.ndarray, alpha: float, delta: float, fill_radius: int, taps: int = 12) -> np.ndarray:
@@ -145,7 +110,7 @@ def _recursive_rows(x: np.ndarray, alpha: float, delta: float, fill_radius: int,
 
 def _spatial_recursive(img, alpha, delta, iterations, hole_fill_radius, pass_fn):
     """The exact spatial filter on a float32 copy ``img`` with the directional pass ``pass_fn``
-    (:func:`_recursive_pass`, or :func:`_recursive_pass_numpy` for the benchmark's baseline)."""
+    (:func:`_recursive_pass`, or the numpy oracle for the benchmark's baseline)."""
     for _ in range(int(iterations)):
         t = np.ascontiguousarray(img.T)          # rows as columns: scan along x
         pass_fn(t, alpha, delta, False, hole_fill_radius)
@@ -259,7 +224,7 @@ def hole_filling(depth_m: np.ndarray, mode: int = HOLE_FILLING_DEFAULT_MODE) -> 
         return d
     if mode not in (1, 2):
         raise ValueError(f"hole filling mode must be 0, 1 or 2, got {mode}")
-    from .filter_kernels import hole_fill
+    from .filter_kernels import hole_fill        # deferred: numba (0.35 s) loads on first use
 
     hole_fill(d, d.copy(), mode == 1)
     return d

@@ -1,56 +1,57 @@
-"""Compiled (numba) kernels of the census / SGM stereo matchers: the same algorithm as the numpy code in
-:mod:`simsensors.sensors.stereo` and :mod:`simsensors.sensors.oak`, bit for bit.
+"""Compiled (numba) kernels of the census / SGM stereo matching core (:mod:`simsensors.sensors.stereo_core`),
+on pixel-major ``(H, W, D)`` volumes: a pixel's disparities are contiguous, so every path step (horizontal
+and vertical alike) is one vectorised loop over ``D`` and no volume is ever transposed.
 
-* :func:`sgm_aggregate`: 4-path semi-global aggregation (left, right, up, down) of a ``(D, H, W)`` int16
-  cost volume with per-pixel, per-direction penalties ``P1, P2`` ``(4, H, W)`` int16 (direction 0: the step
-  from ``x - 1`` to ``x``, 1: from ``x + 1``, 2: from ``y - 1``, 3: from ``y + 1``).
-  :func:`constant_penalties` gives the constant case (``stereo._sgm_aggregate``),
-  :func:`adaptive_penalties` the intensity-adaptive one (``oak._sgm_adaptive``: tables indexed by
-  ``|I(p) - I(p - r)|``). Every int16 operation of the numpy reference (``m + P2``, ``prev + P1``,
-  ``t - m``, ``+ C``, the path sums) wraps in int16 here as well, so the results agree even where a
-  volume overflows.
-* :func:`census_cost_volume`: Hamming cost of two census images per disparity (block size 1), with the
-  worst cost where the candidate lies outside the right image, optionally mapped to DepthAI's cost
-  ``min((CTC * 16) >> 5, 127)``.
 * :func:`census_bits`: census transform (neighbour darker than a reference: the centre pixel, or a mean
   image), edges replicated.
-* :func:`wta`: winner-take-all with the uniqueness (second-peak) test and parabola sub-pixel of
-  ``stereo._wta``; ``right=True`` reads the right-reference volume ``S_R(k, y, x) = S(k, y, x + d)``
-  straight from the left one (no copy).
+* :func:`census_cost_volume_hwd`: Hamming cost of two census images per disparity, with the worst cost where
+  the candidate lies outside the right image, optionally mapped to DepthAI's cost ``min((CTC * 16) >> 5, 127)``.
+* :func:`box_sum_hwd`: the block sum of the cost over (y, x), as OpenCV's per-plane ``boxFilter``.
+* :func:`sgm_aggregate_hwd`: 4-path semi-global aggregation (left, right, up, down) with per-pixel,
+  per-direction penalties ``P1, P2`` ``(4, H, W)`` int16 (direction 0: the step from ``x - 1`` to ``x``,
+  1: from ``x + 1``, 2: from ``y - 1``, 3: from ``y + 1``): :func:`constant_penalties` for the constant case
+  (the shared matcher), :func:`adaptive_penalties` for the intensity-adaptive one (the OAK-D-Lite's DepthAI
+  engine: tables indexed by ``|I(p) - I(p - r)|``). Every int16 operation (``m + P2``, ``prev + P1``,
+  ``t - m``, ``+ C``, the path sums) wraps in int16 as numpy's int16 arithmetic does.
+* :func:`wta_hwd`: winner-take-all with the uniqueness (second-peak) test and parabola sub-pixel, left
+  reference and right reference (``S_R(y, x, k) = S(y, x + d, k)``) from the same volume.
 
-* :func:`census_cost_volume_hwd`, :func:`sgm_aggregate_hwd`, :func:`wta_hwd`: the same three steps on
-  pixel-major ``(H, W, D)`` volumes (the "pixel-major pipeline" at the end of this module), which
-  ``stereo._census_sgm`` uses (with :func:`box_sum_hwd` for blocks > 1, since stop 10): 0.13 s instead
-  of 0.29 s for the OAK-D-Lite's 640 x 480 x 96 on 2 cores (``benchmarks/bench_stereo.py --stop5``; the
-  D415's 1280 x 720 x 128 with its 9 x 9 block: ``--census``).
+Each kernel equals, bit for bit, the readable numpy reference it replaced; those references live with the
+tests as oracles (``tests/oracles/stereo_numpy.py``, checked in ``tests/test_sgm_kernels.py``; timings side by
+side: ``benchmarks/bench_sgm_kernels.py``). On the OAK-D-Lite's 640 x 480 x 96 the pixel-major pipeline took
+0.13 s where plane-major ``(D, H, W)`` kernels took 0.29 s (2 cores); those are gone.
 
-The kernels are serial; :func:`sgm_aggregate` and :func:`wta` run them on bands of rows / columns in
-threads (:func:`thread_budget`: OpenCV's thread setting, 1 in study workers). They are cached on disk
-(``cache=True``: ``__pycache__`` next to this file, or ``NUMBA_CACHE_DIR``), so worker processes load the
-compiled code instead of compiling it again (measured on the 2-core host at load ~6: about 17 s to compile
-all kernels of this module and of ``render/denoise.py`` into an empty cache; about 1 s for the first call
-of a process that loads them, mostly LLVM start-up).
+The kernels are serial; the callers run them on bands of rows in threads (:mod:`simsensors._parallel`:
+OpenCV's thread setting, 1 in study workers). They are cached on disk (``cache=True``: ``__pycache__`` next
+to this file, or ``NUMBA_CACHE_DIR``), so worker processes load the compiled code instead of compiling it
+again (measured on a 2-core host: about 17 s to compile all kernels of this module and of
+``render/denoise.py`` into an empty cache; about 1 s for the first call of a process that loads them,
+mostly LLVM start-up).
 
 Trap (measured): the large arrays numpy allocates all start 16 bytes into a 4 KiB page, and a 640 x 480
 int16 plane is exactly 150 pages, so a store and a later load at the same offset within a page stall the
-CPU ("4K aliasing"): the vertical pass ran 5x slower with its two scratch rows at nearly the same page
-offset. The output volumes and scratch buffers are therefore placed at chosen page offsets
-(:func:`_empty_at`). Timings: ``scripts/bench_sgm_kernels.py`` (numpy reference and kernel side by side).
+CPU ("4K aliasing": a vertical SGM pass ran 5x slower with its two scratch rows at nearly the same page
+offset). The output volumes and scratch buffers are therefore placed at chosen page offsets
+(:func:`simsensors._arrays.empty_at`).
 """
 from __future__ import annotations
 
 import functools
+import threading
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from numba import njit, types
 from numba.extending import intrinsic
 
+from .. import _parallel as par
 from .._arrays import empty_at as _empty_at
 
-__all__ = ["sgm_aggregate", "constant_penalties", "adaptive_penalties", "census_cost_volume", "census_bits",
-           "wta", "box_sum_hwd", "INVALID_COST"]
+__all__ = ["constant_penalties", "adaptive_penalties", "census_bits", "census_cost_volume_hwd", "box_sum_hwd",
+           "sgm_aggregate_hwd", "wta_hwd", "INVALID_COST"]
 
-INVALID_COST = 30000        # = stereo._INVALID_COST
+#: the cost that marks a candidate without a match (above every path sum the matchers allow)
+INVALID_COST = 30000
 
 
 # --------------------------------------------------------------------------------------------- SGM
@@ -87,150 +88,16 @@ def _step(prev, c, cur, p1, p2):
         cur[d] = np.int16(np.int16(t - m) + c[d])
 
 
-@njit(cache=True, nogil=True)
-def _sgm_horizontal(C, P1, P2, S, Cr, Lr, cur, prev):
-    """Left -> right and right -> left path sums, written into ``S``; scratch ``Cr, Lr`` (W, D), ``cur, prev``
-    (D,)."""
-    D, H, W = C.shape
-    # horizontal paths, one row at a time in a (W, D) buffer (a pixel's disparities contiguous)
-    for y in range(H):
-        for d in range(D):
-            for x in range(W):
-                Cr[x, d] = C[d, y, x]
-        # left -> right (direction 0)
-        for d in range(D):
-            Lr[0, d] = Cr[0, d]
-        for x in range(1, W):
-            _step(Lr[x - 1], Cr[x], Lr[x], P1[0, y, x], P2[0, y, x])
-        # right -> left (direction 1), added
-        for d in range(D):
-            prev[d] = Cr[W - 1, d]
-            Lr[W - 1, d] = np.int16(Lr[W - 1, d] + prev[d])
-        for x in range(W - 2, -1, -1):
-            _step(prev, Cr[x], cur, P1[1, y, x], P2[1, y, x])
-            for d in range(D):
-                Lr[x, d] = np.int16(Lr[x, d] + cur[d])
-                prev[d] = cur[d]
-        for d in range(D):
-            for x in range(W):
-                S[d, y, x] = Lr[x, d]
-
-
-@njit(cache=True, nogil=True)
-def _sgm_vertical(C, P1, P2, S, vprev, nxt, m):
-    """Top -> bottom and bottom -> top path sums, added to ``S``; scratch ``vprev, nxt`` (D, W), ``m`` (W,)."""
-    D, H, W = C.shape
-    # vertical paths, a whole row of pixels per step (x innermost, contiguous)
-    for direction in (2, 3):
-        if direction == 2:
-            y0, y1, dy = 0, H, 1
-        else:
-            y0, y1, dy = H - 1, -1, -1
-        for d in range(D):
-            for x in range(W):
-                vprev[d, x] = C[d, y0, x]
-                S[d, y0, x] = np.int16(S[d, y0, x] + vprev[d, x])
-        for y in range(y0 + dy, y1, dy):
-            p1 = P1[direction, y]
-            p2 = P2[direction, y]
-            for x in range(W):
-                m[x] = vprev[0, x]
-            for d in range(1, D):
-                for x in range(W):
-                    if vprev[d, x] < m[x]:
-                        m[x] = vprev[d, x]
-            for d in range(D):
-                for x in range(W):
-                    t = vprev[d, x]
-                    a = np.int16(m[x] + p2[x])
-                    if a < t:
-                        t = a
-                    if d > 0:
-                        a = np.int16(vprev[d - 1, x] + p1[x])
-                        if a < t:
-                            t = a
-                    if d < D - 1:
-                        a = np.int16(vprev[d + 1, x] + p1[x])
-                        if a < t:
-                            t = a
-                    v = np.int16(np.int16(t - m[x]) + C[d, y, x])
-                    nxt[d, x] = v
-                    S[d, y, x] = np.int16(S[d, y, x] + v)
-            vprev, nxt = nxt, vprev
-
-
-def thread_budget() -> int:
-    """Threads the matcher kernels may use: OpenCV's thread setting (``cv2.setNumThreads``, which study
-    workers set to 1), at most the CPU count."""
-    import os
-
-    import cv2
-    return max(1, min(int(cv2.getNumThreads()), os.cpu_count() or 1))
-
-
-def _split(n: int, parts: int) -> list:
-    """``parts`` contiguous (start, stop) ranges covering ``range(n)``."""
-    b = np.linspace(0, n, parts + 1).round().astype(int)
-    return [(int(b[i]), int(b[i + 1])) for i in range(parts) if b[i + 1] > b[i]]
-
-
-def _run_parallel(fn, ranges):
-    """``fn(start, stop)`` for every range, in threads (the kernels release the GIL); serial for one."""
-    if not ranges:                                       # nothing to do (an image without rows)
-        return
-    if len(ranges) == 1:
-        fn(*ranges[0])
-        return
-    from concurrent.futures import ThreadPoolExecutor
-    with ThreadPoolExecutor(len(ranges)) as ex:
-        for f in [ex.submit(fn, a, b) for a, b in ranges]:
-            f.result()
-
-
-def _sgm_core(C, P1, P2, threads: int = 1):
-    """Both passes. The output and the scratch rows are placed at chosen offsets within a 4 KiB page relative
-    to ``C``: the volumes' planes are whole pages apart (640 x 480 int16: 150 pages), and a store followed by
-    a load 4 KiB apart stalls the CPU ("4K aliasing"; measured 5x on the vertical pass when ``S`` started at
-    the same page offset as ``C``). With ``threads`` > 1 the horizontal paths are split by rows and the
-    vertical ones by columns (paths never cross those bands, so the sums are the same bit for bit)."""
-    D, H, W = C.shape
-    c0 = C.ctypes.data
-    S = _empty_at((D, H, W), np.int16, c0 + 2048)
-    n = max(1, min(int(threads), H // 32, W // 32))
-
-    def horizontal(y0, y1):
-        k = 256 * (y0 % 4)
-        _sgm_horizontal(C[:, y0:y1], P1[:, y0:y1], P2[:, y0:y1], S[:, y0:y1],
-                        _empty_at((W, D), np.int16, c0 + 1024 + 64 + k),
-                        _empty_at((W, D), np.int16, c0 + 3072 + 64 + k), _empty_at(D, np.int16, c0 + 512 + 32 + k),
-                        _empty_at(D, np.int16, c0 + 1536 + 32 + k))
-
-    def vertical(x0, x1):
-        w = x1 - x0
-        _sgm_vertical(C[:, :, x0:x1], P1[:, :, x0:x1], P2[:, :, x0:x1], S[:, :, x0:x1],
-                      _empty_at((D, w), np.int16, c0 + 1024 + 128 + 2 * x0),
-                      _empty_at((D, w), np.int16, c0 + 3072 + 128 + 2 * x0),
-                      _empty_at(w, np.int16, c0 + 512 + 64 + 2 * x0))
-
-    if n == 1:
-        horizontal(0, H)
-        vertical(0, W)
-    else:
-        _run_parallel(horizontal, _split(H, n))
-        _run_parallel(vertical, _split(W, n))
-    return S
-
-
 def constant_penalties(H: int, W: int, P1, P2):
     """``(P1, P2)`` arrays ``(4, H, W)`` int16 holding the constant penalties (``np.int16(P1)`` as in
-    ``stereo._sgm_aggregate``)."""
+    the shared matcher)."""
     return np.full((4, H, W), np.int16(P1), np.int16), np.full((4, H, W), np.int16(P2), np.int16)
 
 
 def adaptive_penalties(guide8, P1t, P2t):
     """Per-pixel penalties ``(4, H, W)`` int16 from tables indexed by the intensity step ``|I(p) - I(p - r)|``
-    between a pixel and its predecessor on each path (``oak._sgm_adaptive``). A path's first pixel has no
-    predecessor: its entries are unused (0)."""
+    between a pixel and its predecessor on each path (the DepthAI engine, ``oak.oak_match``). A path's first
+    pixel has no predecessor: its entries are unused (0)."""
     g = np.asarray(guide8).astype(np.int16)
     P1t = np.asarray(P1t, np.int16)
     P2t = np.asarray(P2t, np.int16)
@@ -269,16 +136,6 @@ def _penalty_arrays(P1, P2, H: int, W: int):
     return P1, P2
 
 
-def sgm_aggregate(C, P1, P2):
-    """4-path SGM of ``C`` ``(D, H, W)`` int16 with penalties ``P1, P2``: ``(4, H, W)`` arrays (see the module
-    docstring) or scalars (constant). Returns ``(D, H, W)`` int16, equal to ``stereo._sgm_aggregate`` /
-    ``oak._sgm_adaptive``."""
-    C = np.ascontiguousarray(C, dtype=np.int16)
-    D, H, W = C.shape
-    P1, P2 = _penalty_arrays(P1, P2, H, W)
-    return _sgm_core(C, P1, P2, thread_budget())
-
-
 # --------------------------------------------------------------------------------------------- census
 @intrinsic
 def _popcount64(typingctx, v):
@@ -293,48 +150,10 @@ def _popcount64(typingctx, v):
 
 
 @njit(cache=True, nogil=True)
-def _census_cost_core(cl, cr, D, d0, worst, depthai, C):
-    H, W = cl.shape
-    wv = np.int16(worst)
-    if depthai:
-        wv = np.int16(min(np.int16(np.int16(wv * 16) >> 5), 127))
-    for k in range(D):
-        d = min(max(d0 + k, 0), W)        # the numpy reference compares x with x for d <= 0
-        for y in range(H):
-            ck = C[k, y]
-            a = cl[y]
-            b = cr[y]
-            for x in range(d):
-                ck[x] = wv
-            if depthai:
-                for x in range(d, W):
-                    v = np.int16(np.int16(np.int16(_popcount64(a[x] ^ b[x - d])) * 16) >> 5)
-                    ck[x] = v if v < 127 else np.int16(127)
-            else:
-                for x in range(d, W):
-                    ck[x] = np.int16(_popcount64(a[x] ^ b[x - d]))
-
-
-def census_cost_volume(cl, cr, num_disparities: int, d0: int = 0, worst: int = 63, depthai: bool = False):
-    """Hamming cost ``(D, H, W)`` int16 of census images ``cl``, ``cr`` (uint64) at disparities
-    ``d0 .. d0 + D - 1``; ``worst`` where ``x < d`` (no candidate in the right image; a disparity at or beyond
-    the width is all ``worst``). ``depthai``: every entry mapped to ``min((c * 16) >> 5, 127)``
-    (``oak.oak_match``). Block size 1 (the plane-major matcher box-sums larger blocks with OpenCV, the
-    pixel-major one with :func:`box_sum_hwd`)."""
-    cl = np.ascontiguousarray(cl, dtype=np.uint64)
-    cr = np.ascontiguousarray(cr, dtype=np.uint64)
-    D = int(num_disparities)
-    H, W = cl.shape
-    C = _empty_at((D, H, W), np.int16, cl.ctypes.data + 2048)
-    _census_cost_core(cl, cr, D, int(d0), int(worst), bool(depthai), C)
-    return C
-
-
-@njit(cache=True, nogil=True)
 def _census_bits_rows(src, ref, ry, rx, skip_centre, y0, y1, out, prow):
     """Rows ``y0 .. y1 - 1`` of :func:`census_bits` into ``out``; ``prow`` (W + 2 rx,) scratch. The bit is
-    OR-ed in without a branch, so the inner loop vectorises (stop 16: 2x on a 1280 x 720 image, one
-    thread; until then ``if below: set bit``)."""
+    OR-ed in without a branch, so the inner loop vectorises (2x faster on a 1280 x 720 image, one
+    thread, than ``if below: set bit``)."""
     H, W = src.shape
     for y in range(y0, y1):
         r = ref[y]
@@ -361,9 +180,9 @@ def _census_bits_rows(src, ref, ry, rx, skip_centre, y0, y1, out, prow):
 def census_bits(img, window=(7, 9), ref=None):
     """Census transform ``(H, W)`` uint64: bit k set where pixel k of the window (row-major, edges
     replicated) is below the reference. ``ref=None``: the centre pixel, which is skipped
-    (``stereo.census_transform``, int16 compare); else ``ref`` (e.g. the float32 window mean of
-    ``oak.census_mean``), all pixels counted, float32 compare. Rows in bands on :func:`thread_budget`
-    threads (the same bits)."""
+    (``stereo_core.census_transform``, int16 compare); else ``ref`` (e.g. the float32 window mean of
+    ``oak.census_mean``), all pixels counted, float32 compare. Rows in bands on
+    :func:`simsensors._parallel.row_bands` threads (the same bits)."""
     h, w = (int(v) for v in window)
     if h < 1 or w < 1 or h % 2 == 0 or w % 2 == 0 or h * w - (1 if ref is None else 0) > 64:
         raise ValueError(f"census window {tuple(window)}: needs odd sides and at most 64 bits (uint64)")
@@ -380,7 +199,7 @@ def census_bits(img, window=(7, 9), ref=None):
 
     def rows(y0, y1):
         _census_bits_rows(src, rr, h // 2, w // 2, skip, y0, y1, out, np.empty(W + 2 * (w // 2), src.dtype))
-    _run_parallel(rows, _split(H, max(1, min(thread_budget(), H // 32))))
+    par.run_parallel(rows, par.row_bands(H))
     return out
 
 
@@ -389,7 +208,7 @@ def census_bits(img, window=(7, 9), ref=None):
 def _parabola(best, cm, cp, kx, D, d0):
     """Disparity ``d0 + kx`` plus the parabola's vertex offset through the costs ``cm, best, cp`` at
     ``kx - 1, kx, kx + 1`` (float32, clipped to +-0.5 px; none at the range ends or next to an invalid
-    cost), as ``stereo._wta_numpy`` computes it."""
+    cost), as the numpy reference computes it."""
     inv = np.int16(INVALID_COST)
     edge = kx == 0 or kx == D - 1 or cm >= inv or cp >= inv
     den = np.float32(np.float32(cm + cp) - np.float32(np.float32(2.0) * best))
@@ -403,103 +222,13 @@ def _parabola(best, cm, cp, kx, D, d0):
     return np.float32(np.float64(d0 + kx) + np.float64(off))
 
 
-@njit(cache=True, nogil=True)
-def _wta_core(S, uniqueness, d0, right, strong64):
-    D, H, W = S.shape
-    inv = np.int16(INVALID_COST)
-    out = np.empty((H, W), np.float32)
-    row = np.empty((D, W), np.int16)
-    cur = np.empty(W, np.int16)
-    k = np.zeros(W, np.int16)
-    second = np.empty(W, np.int16)
-    f_unique = np.float32(100.0 - uniqueness)
-    f100 = np.float32(100.0)
-    for y in range(H):
-        # the row's costs (right: S_R(j, y, x) = S(j, y, x + d) for x + d < W, else invalid)
-        for j in range(D):
-            rj = row[j]
-            sj = S[j, y]
-            if right:
-                d = min(d0 + j, W)
-                for x in range(W - d):
-                    rj[x] = sj[x + d]
-                for x in range(W - d, W):
-                    rj[x] = inv
-            else:
-                for x in range(W):
-                    rj[x] = sj[x]
-        # running arg-min, the first of equal costs (as the reference's strict "<")
-        for x in range(W):
-            cur[x] = row[0, x]
-            k[x] = 0
-        for j in range(1, D):
-            rj = row[j]
-            jj = np.int16(j)
-            for x in range(W):
-                v = rj[x]
-                b = v < cur[x]
-                cur[x] = v if b else cur[x]
-                k[x] = jj if b else k[x]
-        if uniqueness > 0:
-            # second = min(INVALID, costs outside k - 1 .. k + 1): the reference's masked copy's minimum
-            for x in range(W):
-                second[x] = inv
-            for j in range(D):
-                rj = row[j]
-                for x in range(W):
-                    v = rj[x]
-                    kx = k[x]
-                    if (j < kx - 1 or j > kx + 1) and v < second[x]:
-                        second[x] = v
-        for x in range(W):
-            kx = np.intp(k[x])
-            best = np.float32(row[kx, x])
-            v = _parabola(best, np.float32(row[max(kx - 1, 0), x]), np.float32(row[min(kx + 1, D - 1), x]),
-                          kx, D, d0)
-            if best >= inv:
-                v = np.float32(np.nan)
-            elif uniqueness > 0:
-                if strong64:    # numpy: float32 * np.float64 scalar -> float64
-                    unique = np.float64(second[x]) * (100.0 - uniqueness) / 100.0 > np.float64(best)
-                else:           # numpy: float32 * Python float -> float32
-                    unique = np.float32(np.float32(np.float32(second[x]) * f_unique) / f100) > best
-                if not unique:
-                    v = np.float32(-np.inf)
-            out[y, x] = v
-    return out
-
-
-def wta(S, uniqueness: float = 0.0, d0: int = 0, right: bool = False):
-    """``stereo._wta(S, uniqueness, d0)``; ``right=True`` gives ``stereo._wta(S_R, uniqueness, d0)`` of the
-    right-reference volume that ``stereo._census_sgm`` builds from ``S`` (needs ``d0 >= 0``)."""
-    S = np.ascontiguousarray(S, dtype=np.int16)
-    if right and d0 < 0:
-        raise ValueError("wta(right=True) needs d0 >= 0")
-    # numpy 2 promotion (NEP 50) of ``second * (100.0 - uniqueness) / 100.0`` in the reference: a Python
-    # number stays float32, a numpy float64 makes it float64
-    strong64 = isinstance(uniqueness, (np.floating, np.integer)) and not isinstance(uniqueness, np.float32)
-    D, H, W = S.shape
-    n = max(1, min(thread_budget(), H // 32))
-    if n == 1:
-        return _wta_core(S, float(uniqueness), int(d0), bool(right), bool(strong64))
-    out = np.empty((H, W), np.float32)
-
-    def rows(y0, y1):                                   # pixels are independent: split by rows
-        out[y0:y1] = _wta_core(S[:, y0:y1], float(uniqueness), int(d0), bool(right), bool(strong64))
-    _run_parallel(rows, _split(H, n))
-    return out
-
-
 # ------------------------------------------------------------------- pixel-major pipeline (H, W, D)
-# The same census cost, 4-path SGM and WTA as above on volumes laid out (H, W, D): a pixel's disparities are
-# contiguous, so every path step (horizontal and vertical alike) is one vectorised loop over D and no volume
-# is transposed. The four paths run as two sweeps: rows top to bottom carrying the left -> right and
-# top -> bottom paths, rows bottom to top carrying the other two. int16 sums wrap, and wrapping addition does
-# not depend on the order of the terms, so the result is bit for bit that of the (D, H, W) kernels
-# (tests/test_sgm_kernels.py). stereo._census_sgm uses it for every block size (the OAK-D-Lite's 1; the
-# D415's 9, with box_sum_hwd).
+# The four SGM paths run as two sweeps: rows top to bottom carrying the left -> right and top -> bottom paths,
+# rows bottom to top carrying the other two. int16 sums wrap, and wrapping addition does not depend on the
+# order of the terms, so the result is bit for bit that of the numpy reference, which sums the paths one by
+# one (tests/test_sgm_kernels.py).
 
-_POOL = __import__("threading").local()
+_POOL = threading.local()
 
 
 def _pooled(tag: str, shape, dtype, page_offset: int):
@@ -515,11 +244,20 @@ def _pooled(tag: str, shape, dtype, page_offset: int):
     return a
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _depthai_cost(v):
+    """DepthAI's matching cost of a census distance: ``min((CTC * 16) >> 5, 127)`` in int16."""
+    v = np.int16(np.int16(np.int16(v) * 16) >> 5)
+    return v if v < 127 else np.int16(127)
+
+
 @njit(cache=True, nogil=True)
-def _census_cost_hwd_rows(cl, cr, D, d0, worst, C, y0, y1):
+def _census_cost_hwd_rows(cl, cr, D, d0, worst, depthai, C, y0, y1):
     """Rows ``y0 .. y1 - 1`` of :func:`census_cost_volume_hwd` into ``C``."""
     H, W = cl.shape
     wv = np.int16(worst)
+    if depthai:
+        wv = _depthai_cost(wv)
     for y in range(y0, y1):
         a = cl[y]
         b = cr[y]
@@ -529,25 +267,39 @@ def _census_cost_hwd_rows(cl, cr, D, d0, worst, C, y0, y1):
             if d0 >= 0 and x >= d0 + D - 1 and d0 + D - 1 <= W:
                 # every candidate lies inside the right image: no test per candidate
                 base = x - d0
-                for k in range(D):
-                    c[k] = np.int16(_popcount64(ax ^ b[base - k]))
+                if depthai:
+                    for k in range(D):
+                        c[k] = _depthai_cost(_popcount64(ax ^ b[base - k]))
+                else:
+                    for k in range(D):
+                        c[k] = np.int16(_popcount64(ax ^ b[base - k]))
             else:
                 for k in range(D):
-                    d = min(max(d0 + k, 0), W)        # as _census_cost_core
-                    c[k] = wv if x < d else np.int16(_popcount64(ax ^ b[x - d]))
+                    d = min(max(d0 + k, 0), W)        # d <= 0 compares x with x (as the numpy reference)
+                    if x < d:
+                        c[k] = wv
+                    elif depthai:
+                        c[k] = _depthai_cost(_popcount64(ax ^ b[x - d]))
+                    else:
+                        c[k] = np.int16(_popcount64(ax ^ b[x - d]))
 
 
-def census_cost_volume_hwd(cl, cr, num_disparities: int, d0: int = 0, worst: int = 63, pooled: bool = False):
-    """:func:`census_cost_volume` laid out ``(H, W, D)``, rows in bands on :func:`thread_budget` threads.
-    ``pooled``: into this thread's reused scratch volume (overwritten by the next pooled call)."""
+def census_cost_volume_hwd(cl, cr, num_disparities: int, d0: int = 0, worst: int = 63, pooled: bool = False,
+                           depthai: bool = False):
+    """Hamming cost ``(H, W, D)`` int16 of census images ``cl``, ``cr`` (uint64) at disparities
+    ``d0 .. d0 + D - 1``; ``worst`` where ``x < d`` (no candidate in the right image; a disparity at or beyond
+    the width is all ``worst``). ``depthai``: every entry mapped to ``min((c * 16) >> 5, 127)``
+    (``oak.oak_match``). Block size 1 (:func:`box_sum_hwd` sums larger blocks). Rows in bands on
+    :func:`simsensors._parallel.row_bands` threads. ``pooled``: into this thread's reused scratch volume
+    (overwritten by the next pooled call)."""
     cl = np.ascontiguousarray(cl, dtype=np.uint64)
     cr = np.ascontiguousarray(cr, dtype=np.uint64)
     H, W = cl.shape
     D = int(num_disparities)
     shape = (H, W, D)
     C = _pooled("C", shape, np.int16, 0) if pooled else _empty_at(shape, np.int16, 0)
-    _run_parallel(lambda y0, y1: _census_cost_hwd_rows(cl, cr, D, int(d0), int(worst), C, y0, y1),
-                  _split(H, max(1, min(thread_budget(), H // 32))))
+    par.run_parallel(lambda y0, y1: _census_cost_hwd_rows(cl, cr, D, int(d0), int(worst), bool(depthai), C, y0,
+                                                          y1), par.row_bands(H))
     return C
 
 
@@ -600,26 +352,20 @@ def box_sum_hwd(C, block: int, pooled: bool = False):
     """``block x block`` box sum over (y, x) of an ``(H, W, D)`` int16 volume, edges replicated: per
     disparity plane what ``cv2.boxFilter(plane, CV_16S, (block, block), normalize=False,
     borderType=BORDER_REPLICATE)`` gives (the shared matcher's block cost), in row bands on
-    :func:`thread_budget` threads. ``pooled``: into this thread's reused scratch volume."""
+    :func:`simsensors._parallel.row_bands` threads. ``pooled``: into this thread's reused scratch volume."""
     C = np.ascontiguousarray(C, dtype=np.int16)
     if block < 1 or block % 2 == 0:
         raise ValueError(f"block must be odd and >= 1, got {block}")
     H, W, D = C.shape
     c0 = C.ctypes.data
     out = _pooled("B", (H, W, D), np.int16, c0 + 1024) if pooled else _empty_at((H, W, D), np.int16, c0 + 1024)
-    bands = _split(H, max(1, min(thread_budget(), H // 32)))
+    bands = par.row_bands(H)
     scratch = [(_empty_at((W, D), np.int32, c0 + 2048 + 512 * k), _empty_at(D, np.int32, c0 + 3072 + 256 * k))
                for k in range(len(bands))]
 
     def run(k, y0, y1):
         _box_hwd_rows(C, block // 2, y0, y1, out, *scratch[k])
-    if len(bands) == 1:
-        run(0, *bands[0])
-    else:
-        from concurrent.futures import ThreadPoolExecutor
-        with ThreadPoolExecutor(len(bands)) as ex:
-            for f in [ex.submit(run, k, a, b) for k, (a, b) in enumerate(bands)]:
-                f.result()
+    par.run_indexed(run, bands)
     return out
 
 
@@ -667,13 +413,15 @@ def _add_inplace(a, b):
 
 
 def sgm_aggregate_hwd(C, P1, P2, threads: int = None, pooled: bool = False):
-    """:func:`sgm_aggregate` of a volume laid out ``(H, W, D)``; returns ``(H, W, D)`` int16. With two or
-    more threads the two sweeps run at once into separate volumes that are then added. ``pooled``: the
-    result is this thread's reused scratch volume (overwritten by the next pooled call)."""
+    """4-path SGM of ``C`` ``(H, W, D)`` int16 with penalties ``P1, P2``: ``(4, H, W)`` arrays (see the module
+    docstring) or scalars (constant). Returns ``(H, W, D)`` int16. ``threads``: at most this many (default
+    :func:`simsensors._parallel.thread_budget`). With two or more threads the two sweeps run at once into
+    separate volumes that are then added. ``pooled``: the result is this thread's reused scratch volume
+    (overwritten by the next pooled call)."""
     C = np.ascontiguousarray(C, dtype=np.int16)
     H, W, D = C.shape
     P1, P2 = _penalty_arrays(P1, P2, H, W)
-    threads = thread_budget() if threads is None else int(threads)
+    threads = par.thread_budget() if threads is None else int(threads)
     c0 = C.ctypes.data
 
     def scratch(k):
@@ -688,13 +436,12 @@ def sgm_aggregate_hwd(C, P1, P2, threads: int = None, pooled: bool = False):
         _sgm_hwd_sweep(C, P1, P2, S, False, True, *scratch(0))
         return S
     S2 = alloc("S2", c0 + 2048 + 1024)
-    from concurrent.futures import ThreadPoolExecutor
     with ThreadPoolExecutor(2) as ex:
         fa = ex.submit(_sgm_hwd_sweep, C, P1, P2, S, True, False, *scratch(0))
         fb = ex.submit(_sgm_hwd_sweep, C, P1, P2, S2, False, False, *scratch(1))
         fa.result()
         fb.result()
-    _run_parallel(lambda y0, y1: _add_inplace(S[y0:y1], S2[y0:y1]), _split(H, min(threads, max(1, H // 32))))
+    par.run_parallel(lambda y0, y1: _add_inplace(S[y0:y1], S2[y0:y1]), par.split(H, max(1, min(threads, H // 32))))
     return S
 
 
@@ -710,10 +457,10 @@ def _seg_min(s, j0, j1, cur):
 @njit(cache=True, nogil=True, inline="always")
 def _wta_pixel_prefix(s, jn, d0, uniqueness, strong64):
     """WTA of one pixel whose costs are ``s[j]`` for ``j < jn`` and the invalid cost beyond: the result of
-    :func:`_wta_core` bit for bit (the first of equal costs wins, as its running strict "<"; the same
-    parabola and uniqueness arithmetic), computed as a vectorised minimum, then its first index, then the
-    second minimum outside ``k - 1 .. k + 1`` as two vectorised minima (stop 16: the left WTA 2x faster
-    than the running arg-min with a test per candidate)."""
+    numpy reference's winner-take-all bit for bit (the first of equal costs wins, as its running strict "<";
+    the same parabola and uniqueness arithmetic), computed as a vectorised minimum, then its first index,
+    then the second minimum outside ``k - 1 .. k + 1`` as two vectorised minima (the left WTA 2x faster than
+    a running arg-min with a test per candidate)."""
     D = s.shape[0]
     inv = np.int16(INVALID_COST)
     cur = _seg_min(s, 0, jn, inv if jn < D else s[0])
@@ -745,8 +492,8 @@ def _wta_pixel_prefix(s, jn, d0, uniqueness, strong64):
 @njit(cache=True, nogil=True)
 def _wta_hwd_rows(S, uniqueness, d0, strong64, want_left, want_right, out_left, out_right):
     """WTA on ``S`` ``(h, W, D)`` (a band of rows) into ``out_left`` / ``out_right`` ``(h, W)``. Left: the
-    costs of candidates outside the right image (``x < d``, ``d > 0``) read as invalid, as
-    ``stereo._census_sgm`` sets them, uniqueness test with ``uniqueness``. Right: the right-reference costs
+    costs of candidates outside the right image (``x < d``, ``d > 0``) read as invalid (the numpy
+    reference sets them to :data:`INVALID_COST`), uniqueness test with ``uniqueness``. Right: the right-reference costs
     ``S(y, x + d, k)``, no uniqueness test. A row's costs stay in cache between the two."""
     h, W, D = S.shape
     inv = np.int16(INVALID_COST)
@@ -791,9 +538,12 @@ def _wta_hwd_rows(S, uniqueness, d0, strong64, want_left, want_right, out_left, 
 
 
 def wta_hwd(S, uniqueness: float = 0.0, d0: int = 0, left: bool = True, right: bool = True):
-    """Left and right WTA of :func:`_wta_hwd_rows` on a volume laid out ``(H, W, D)``: ``(left, right)``
-    disparities, as ``stereo._census_sgm``'s ``_wta(S, uniqueness, d0)`` and ``wta(S, 0, d0, right=True)``
-    (None for one not asked for). Needs ``d0 >= 0``."""
+    """Winner-take-all of an aggregated volume ``S`` ``(H, W, D)`` over disparities ``d0 .. d0 + D - 1``:
+    ``(left, right)`` disparities (None for one not asked for), float32 with parabola sub-pixel. Left
+    reference: candidates outside the right image excluded, uniqueness test with ``uniqueness`` (percent;
+    -inf marks a pixel it rejects). Right reference: ``S_R(y, x, k) = S(y, x + d, k)``, no uniqueness test.
+    NaN where a pixel has no candidate. A numpy float64 ``uniqueness`` makes the test compare in float64,
+    a Python number in float32 (numpy 2's promotion in the reference). Needs ``d0 >= 0``."""
     S = np.ascontiguousarray(S, dtype=np.int16)
     if d0 < 0:
         raise ValueError("wta_hwd needs d0 >= 0")
@@ -805,5 +555,5 @@ def wta_hwd(S, uniqueness: float = 0.0, d0: int = 0, left: bool = True, right: b
     def rows(y0, y1):
         _wta_hwd_rows(S[y0:y1], float(uniqueness), int(d0), bool(strong64), bool(left), bool(right),
                       outl[y0:y1], outr[y0:y1])
-    _run_parallel(rows, _split(H, max(1, min(thread_budget(), H // 32))))
+    par.run_parallel(rows, par.row_bands(H))
     return (outl if left else None), (outr if right else None)

@@ -1,4 +1,10 @@
-"""Shared stereo core: rectified pair planning, imager exposure and noise, the matcher, disparity <-> depth.
+"""A stereo depth camera as a sensor: the rectified pair's plan, the matcher's settings, disparity <-> depth.
+
+Where the parts live: the imager model (exposure, noise, speckle) in :mod:`simsensors.sensors.imager`, the
+matching core shared by the stereo cameras in :mod:`simsensors.sensors.stereo_core` (its compiled kernels in
+:mod:`simsensors.sensors.sgm_kernels`), the pipeline that joins them (:class:`StereoSensor`) and the
+matcher's settings (:class:`MatcherParams`) here. The names of the imager and matcher modules are
+re-exported here, so ``simsensors.sensors.stereo`` stays the one import for a stereo camera's parts.
 
 Physical chain of a stereo depth camera and where each observed effect comes from
 ----------------------------------------------------------------------------------
@@ -9,12 +15,13 @@ Physical chain of a stereo depth camera and where each observed effect comes fro
 2. **Surface** (the materials of the scene, rendered per band): a uniform albedo gives no texture for a
    passive camera; glossy/specular surfaces reflect a highlight whose position differs between the two
    views, so the two images disagree there; dark surfaces return little light (low signal-to-noise).
-3. **Imager** (:func:`expose`): radiance becomes electrons (exposure time x responsivity), shot noise and
+3. **Imager** (:func:`~simsensors.sensors.imager.expose`): radiance becomes electrons (exposure time x responsivity), shot noise and
    read noise, analogue gain, clipping at full scale (saturation) and quantisation to the ADC bit depth;
    a small optical blur (lens PSF) precedes it; a laser projector's light also carries speckle, different in
-   each imager (:func:`laser_speckle`). Noise on the images becomes disparity noise in the matcher:
-   depth noise grows about with z^2 because z = f b / d (REFERENCE 5).
-4. **Processing** (:func:`match`): a rectified pair is matched along rows. Cost (SAD/Birchfield-Tomasi on
+   each imager (:func:`~simsensors.sensors.imager.laser_speckle`). Noise on the images becomes disparity
+   noise in the matcher: depth noise grows about with z^2 because z = f b / d (Keselman et al. 2017,
+   "Intel RealSense Stereoscopic Depth Cameras", CVPR workshops).
+4. **Processing** (:func:`~simsensors.sensors.stereo_core.match`): a rectified pair is matched along rows. Cost (SAD/Birchfield-Tomasi on
    the x-gradient image via OpenCV's StereoSGBM, or a census transform with Hamming cost: blind to a
    brightness difference between the views, e.g. from a glossy surface), semi-global
    aggregation, winner-take-all, uniqueness (second-peak) test, left-right consistency, texture and
@@ -38,11 +45,19 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
-from ..frame import Invalid
+from ..frame import Frame, Invalid, Truth
+from ..geometry import register_depth as _register_depth
+from ..render import mitsuba_backend as mb
+from ..render.request import Imager, RenderRequest
+from ..scene.camera import Intrinsics
+from .base import seed_sequence
+from .imager import ImagerModel, auto_exposure_us, expose, laser_speckle, to_8bit
+from .stereo_core import MatchResult, assign_reasons, census_transform, match
 
 __all__ = ["MatcherParams", "MatchResult", "ImagerModel", "match", "disparity_to_depth", "depth_to_disparity",
            "min_depth_m", "offset_pose", "expose", "auto_exposure_us", "dot_pattern", "register_depth",
@@ -98,124 +113,14 @@ def dot_pattern(width: int, height: int, pitch_px: float, rng: np.random.Generat
     ix, iy = ix[keep], iy[keep]
     pat[iy, ix] = 1.0
     if dot_radius_px > 0:
-        import cv2
         k = int(2 * math.ceil(dot_radius_px) + 1)
         ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
         pat = cv2.dilate(pat, ker)
     if dot_sigma_px > 0:
-        import cv2
         pat = cv2.GaussianBlur(pat, (0, 0), dot_sigma_px, borderType=cv2.BORDER_CONSTANT)
         pat *= np.float32(2.0 * math.pi * dot_sigma_px ** 2)     # unit-integral spot -> peak about 1
         np.clip(pat, 0.0, 1.0, out=pat)
     return pat
-
-
-# ---------------------------------------------------------------------------------------------------
-# imager: radiance -> digital numbers
-@dataclass(frozen=True)
-class ImagerModel:
-    """Radiometric and noise model of one imager (values are set by each sensor with their sources).
-
-    responsivity_e : electrons per (radiance unit x microsecond of exposure) at the pixel
-    full_well_e : electrons at saturation of the pixel
-    read_noise_e : RMS read noise (electrons)
-    adc_bits : ADC bit depth of the raw image
-    unity_gain : gain setting that maps ``full_well_e`` onto the ADC full scale
-    psf_sigma_px : Gaussian sigma of the lens blur applied to the radiance (px)
-    """
-
-    responsivity_e: float
-    full_well_e: float
-    read_noise_e: float
-    adc_bits: int
-    unity_gain: float = 1.0
-    psf_sigma_px: float = 0.0
-
-
-def auto_exposure_us(radiance: np.ndarray, model: ImagerModel, gain: float, setpoint: float,
-                     limits_us: tuple) -> float:
-    """Exposure (us) that brings the mean raw signal to ``setpoint`` (fraction of ADC full scale),
-    clipped to ``limits_us``. Mean-intensity auto exposure, as the D400 and DepthAI imagers run."""
-    mean_rad = float(np.mean(radiance))
-    full = 2 ** model.adc_bits - 1
-    e_per_dn = model.full_well_e / full * (model.unity_gain / gain)
-    if mean_rad <= 0:
-        return float(limits_us[1])
-    t = setpoint * full * e_per_dn / (mean_rad * model.responsivity_e)
-    return float(np.clip(t, limits_us[0], limits_us[1]))
-
-
-def laser_speckle(shape, grain_px: float, contrast: float, rng: np.random.Generator) -> np.ndarray:
-    """Unit-mean multiplicative speckle of laser light on a rough surface, as one imager sees it.
-
-    Coherent light scattered by a surface rough on the scale of the wavelength interferes at the image
-    plane: the irradiance of a fully developed ("subjective") speckle pattern is exponentially distributed
-    (contrast 1) with grains about the size of the imaging PSF, and two imagers a baseline apart (much
-    larger than their apertures) see independent patterns. Drawn here as the squared modulus of a circular
-    complex Gaussian field smoothed by a Gaussian amplitude kernel whose intensity autocovariance has a FWHM
-    of ``grain_px``; ``contrast`` < 1 (pixel integration, several laser modes or wavelengths) mixes it with
-    its mean: ``S = (1 - contrast) + contrast * E``, mean 1, standard deviation ``contrast``.
-
-    Returns (H, W) float32 >= 0.
-    """
-    import cv2
-    if not 0.0 <= contrast <= 1.0:
-        raise ValueError(f"speckle contrast must be in [0, 1], got {contrast}")
-    if grain_px <= 0:
-        raise ValueError(f"speckle grain must be > 0 px, got {grain_px}")
-    h, w = shape
-    if contrast == 0.0:
-        return np.ones((h, w), np.float32)
-    # intensity autocovariance |Gamma_A|^2 of an amplitude kernel of sigma s is a Gaussian of sigma s
-    s = grain_px / (2.0 * math.sqrt(2.0 * math.log(2.0)))
-    k = max(1, int(math.ceil(3.0 * s)))
-    g = cv2.getGaussianKernel(2 * k + 1, s, cv2.CV_32F)
-    var = float(np.sum(g.astype(np.float64) ** 2)) ** 2       # variance of each smoothed unit-variance part
-    re = cv2.sepFilter2D(rng.standard_normal((h, w), dtype=np.float32), -1, g, g, borderType=cv2.BORDER_REFLECT)
-    im = cv2.sepFilter2D(rng.standard_normal((h, w), dtype=np.float32), -1, g, g, borderType=cv2.BORDER_REFLECT)
-    e = (re * re + im * im) * np.float32(1.0 / (2.0 * var))
-    return (np.float32(1.0 - contrast) + np.float32(contrast) * e).astype(np.float32)
-
-
-def expose(radiance: np.ndarray, model: ImagerModel, exposure_us: float, gain: float,
-           rng: np.random.Generator, modulation: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Raw image of an imager.
-
-    Parameters
-    ----------
-    radiance : (H, W) float32, rendered radiance in the imager's band
-    exposure_us, gain : exposure time and analogue gain (``gain == model.unity_gain`` maps the full well
-        onto the ADC range)
-    modulation : (H, W) float32, optional, multiplies the irradiance after the lens blur (laser speckle,
-        :func:`laser_speckle`, which forms at the image plane with the PSF's grain size)
-
-    Returns
-    -------
-    dn : (H, W) float32 digital numbers in [0, 2**adc_bits - 1], integer-valued (quantised)
-    saturated : (H, W) bool, clipped at full scale
-    """
-    import cv2
-    rad = np.asarray(radiance, dtype=np.float32)
-    if model.psf_sigma_px > 0:
-        rad = cv2.GaussianBlur(rad, (0, 0), model.psf_sigma_px, borderType=cv2.BORDER_REPLICATE)
-    e = np.clip(rad, 0, None) * np.float32(model.responsivity_e * exposure_us)
-    if modulation is not None:
-        e = e * np.asarray(modulation, np.float32)
-    e = np.minimum(e, np.float32(4 * model.full_well_e))
-    # shot noise: Poisson, drawn as its normal limit (>= ~10 e- everywhere that matters; exact mean/var)
-    noisy = e + np.sqrt(e) * rng.standard_normal(e.shape, dtype=np.float32)
-    noisy += np.float32(model.read_noise_e) * rng.standard_normal(e.shape, dtype=np.float32)
-    full = 2 ** model.adc_bits - 1
-    dn_per_e = full / model.full_well_e * (gain / model.unity_gain)
-    dn = np.rint(noisy * np.float32(dn_per_e))
-    saturated = dn >= full
-    return np.clip(dn, 0, full).astype(np.float32), saturated
-
-
-def to_8bit(dn: np.ndarray, adc_bits: int) -> np.ndarray:
-    """Drop the low bits of a raw image to the 8 bits the matcher works on."""
-    shift = max(adc_bits - 8, 0)
-    return np.clip(np.asarray(dn) / (1 << shift), 0, 255).astype(np.uint8)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -321,470 +226,13 @@ class MatcherParams:
         return self.min_disparity + self.num_disparities - 1
 
 
-@dataclass(eq=False)
-class MatchResult:
-    """Output of :func:`match`.
-
-    disparity_px : (H, W) float32, NaN where rejected
-    confidence : (H, W) float32 in [0, 1] (normalised cross-correlation of the matched windows)
-    invalid_reason : (H, W) uint16 :class:`Invalid` flags of rejected pixels
-    raw_disparity_px : (H, W) float32 winner-take-all disparity before any check (NaN outside the search)
-    timings_s : dict
-    """
-
-    disparity_px: np.ndarray
-    confidence: np.ndarray
-    invalid_reason: np.ndarray
-    raw_disparity_px: np.ndarray
-    timings_s: dict = field(default_factory=dict)
-
-
-def _sgbm(left8, right8, p: MatcherParams, uniqueness: float):
-    """OpenCV StereoSGBM_3WAY disparity (float px, NaN invalid) of the left image, no LR check.
-
-    The right image is padded on the left with black so that the search covers every column: a left
-    pixel whose true match lies outside the right image then finds no consistent candidate."""
-    import cv2
-    pad = p.num_disparities + max(p.min_disparity, 0)
-    L = cv2.copyMakeBorder(left8, 0, 0, pad, 0, cv2.BORDER_CONSTANT, value=0)
-    R = cv2.copyMakeBorder(right8, 0, 0, pad, 0, cv2.BORDER_CONSTANT, value=0)
-    bs = p.block_size
-    m = cv2.StereoSGBM_create(minDisparity=p.min_disparity, numDisparities=p.num_disparities, blockSize=bs,
-                              P1=int(round(p.p1 * bs * bs)), P2=int(round(p.p2 * bs * bs)), disp12MaxDiff=-1,
-                              preFilterCap=p.pre_filter_cap, uniquenessRatio=int(round(uniqueness)),
-                              speckleWindowSize=0, speckleRange=0, mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
-    d16 = m.compute(L, R)[:, pad:]
-    d = d16.astype(np.float32) / 16.0
-    d[d16 < p.min_disparity * 16] = np.nan
-    return d
-
-
-def census_transform(img: np.ndarray, window=(7, 9)) -> np.ndarray:
-    """Census transform: bit k set where neighbour k of the window is darker than the centre.
-    ``(H, W)`` in, ``(H, W)`` uint64 out (edges replicated). Compiled (``sgm_kernels.census_bits``)."""
-    from .sgm_kernels import census_bits
-    return census_bits(img, window)
-
-
-def _census_transform_numpy(img: np.ndarray, window=(7, 9)) -> np.ndarray:
-    """Numpy reference of :func:`census_transform` (tests)."""
-    h, w = window
-    ry, rx = h // 2, w // 2
-    H, W = img.shape
-    src = np.asarray(img, dtype=np.int16)
-    pimg = np.pad(src, ((ry, ry), (rx, rx)), mode="edge")
-    out = np.zeros((H, W), np.uint64)
-    bit = 0
-    for dy in range(-ry, ry + 1):
-        for dx in range(-rx, rx + 1):
-            if dy == 0 and dx == 0:
-                continue
-            nb = pimg[ry + dy:ry + dy + H, rx + dx:rx + dx + W]
-            out |= (nb < src).astype(np.uint64) << np.uint64(bit)
-            bit += 1
-    return out
-
-
-_INVALID_COST = np.int16(30000)
-
-#: :func:`_census_sgm` on pixel-major ``(H, W, D)`` volumes where it can (``min_disparity >= 0``);
-#: False forces the ``(D, H, W)`` path (the tests compare the two).
-PIXEL_MAJOR = True
-
-
-def _sgm_aggregate(C: np.ndarray, P1: int, P2: int) -> np.ndarray:
-    """Semi-global aggregation of a cost volume ``(D, H, W)`` int16 over 4 paths (left, right, up, down).
-
-    Returns the summed path costs ``(D, H, W)`` int16 (Hirschmueller 2008). Path costs stay below
-    ``max cost + P2`` so four of them fit int16 for census costs. Compiled (``sgm_kernels.sgm_aggregate``),
-    equal bit for bit to :func:`_sgm_aggregate_numpy`."""
-    from .sgm_kernels import sgm_aggregate
-    return sgm_aggregate(C, P1, P2)
-
-
-def _sgm_aggregate_numpy(C: np.ndarray, P1: int, P2: int) -> np.ndarray:
-    """Numpy reference of :func:`_sgm_aggregate` (tests)."""
-    D, H, W = C.shape
-    P1 = np.int16(P1)
-    P2 = np.int16(P2)
-    S = np.zeros((D, H, W), np.int16)
-    Ct = np.ascontiguousarray(C.transpose(0, 2, 1))            # (D, W, H): a column is a contiguous row
-    St = np.zeros((D, W, H), np.int16)
-    for vol, acc in ((Ct, St), (C, S)):
-        n = vol.shape[1]
-        for order in (range(n), range(n - 1, -1, -1)):
-            prev = None
-            for i in order:
-                c = vol[:, i, :]
-                if prev is None:
-                    cur = c.copy()
-                else:
-                    m = prev.min(axis=0)
-                    t = np.minimum(prev, m + P2)
-                    np.minimum(t[1:], prev[:-1] + P1, out=t[1:])
-                    np.minimum(t[:-1], prev[1:] + P1, out=t[:-1])
-                    t -= m
-                    cur = t
-                    cur += c
-                acc[:, i, :] += cur
-                prev = cur
-    S += St.transpose(0, 2, 1)
-    return S
-
-
-def _census_sgm(left8, right8, p: MatcherParams, uniqueness: float):
-    """Census/Hamming cost (box-summed over the block), SGM over 4 paths, WTA with parabola sub-pixel.
-
-    Returns (left disparity, right disparity from the same volume), NaN invalid; the search is limited
-    to candidates inside the other image (``x - d >= 0``). Volumes are (D, H, W)."""
-    import cv2
-    H, W = left8.shape
-    D = p.num_disparities
-    d0 = p.min_disparity
-    cl = census_transform(left8, p.census_window)
-    cr = census_transform(right8, p.census_window)
-    nbits = p.census_window[0] * p.census_window[1] - 1
-    if PIXEL_MAJOR and d0 >= 0:
-        # the same cost, block sum, SGM and WTA on (H, W, D) volumes (sgm_kernels, "pixel-major pipeline"): bit
-        # for bit this function's (D, H, W) path below, about 2x faster on the OAK-D-Lite's 640 x 480 x 96
-        # and 3x on the D415's 1280 x 720 x 128 with its 9 x 9 block (benchmarks/bench_stereo.py --census)
-        from . import sgm_kernels as K
-        Chwd = K.census_cost_volume_hwd(cl, cr, D, d0, nbits, pooled=True)
-        bs = max(p.block_size, 1)
-        if bs > 1:
-            Chwd = K.box_sum_hwd(Chwd, bs, pooled=True)
-        Shwd = K.sgm_aggregate_hwd(Chwd, int(round(p.p1 * bs * bs)), int(round(p.p2 * bs * bs)), pooled=True)
-        return K.wta_hwd(Shwd, uniqueness, d0)
-    # Hamming cost, nbits where no candidate lies inside the right image (excluded below)
-    from .sgm_kernels import census_cost_volume, wta
-    C = census_cost_volume(cl, cr, D, d0, nbits)
-    for k in range(D if p.block_size > 1 else 0):
-        C[k] = cv2.boxFilter(C[k], cv2.CV_16S, (p.block_size, p.block_size), normalize=False,
-                             borderType=cv2.BORDER_REPLICATE)
-    bs = max(p.block_size, 1)
-    # int16 path sums: 4 x (block cost <= nbits * bs^2 plus P2) stays below 32767 for the D415's 62 bits,
-    # 9 x 9 and p2 = 32 (4 x (5022 + 2592) = 30456); a loser's sum above _INVALID_COST reads as invalid
-    S = _sgm_aggregate(C, int(round(p.p1 * bs * bs)), int(round(p.p2 * bs * bs)))
-    for k in range(D):
-        d = d0 + k
-        if d > 0:
-            S[k, :, :min(d, W)] = _INVALID_COST
-    dl = _wta(S, uniqueness, d0)
-    # right-reference disparity from the same volume: S_R(k, y, xr) = S(k, y, xr + d)
-    if d0 >= 0:
-        return dl, wta(S, 0.0, d0, right=True)
-    SR = np.full_like(S, _INVALID_COST)
-    for k in range(D):
-        d = d0 + k
-        if d < W:
-            SR[k, :, :W - d] = S[k, :, d:]
-    dr = _wta(SR, 0.0, d0)
-    return dl, dr
-
-
-def _wta(S, uniqueness, d0):
-    """Winner-take-all over axis 0 of ``(D, H, W)`` costs with parabola sub-pixel; -inf marks pixels
-    rejected by the uniqueness test, NaN pixels without any candidate. Compiled (``sgm_kernels.wta``),
-    equal bit for bit to :func:`_wta_numpy`."""
-    from .sgm_kernels import wta
-    return wta(S, uniqueness, d0)
-
-
-def _wta_numpy(S, uniqueness, d0):
-    """Numpy reference of :func:`_wta` (tests)."""
-    D, H, W = S.shape
-    # running arg-min over the disparities (much faster than argmin along the outer axis)
-    k = np.zeros((H, W), np.int16)
-    cur = S[0].copy()
-    for j in range(1, D):
-        better = S[j] < cur
-        np.copyto(cur, S[j], where=better)
-        k[better] = j
-    k = k.astype(np.intp)
-    kk = k[None]
-    best = np.take_along_axis(S, kk, 0)[0].astype(np.float32)
-    if uniqueness > 0:
-        S2 = S.copy()
-        for off in (-1, 0, 1):
-            np.put_along_axis(S2, np.clip(kk + off, 0, D - 1), _INVALID_COST, 0)
-        second = S2.min(axis=0).astype(np.float32)
-        unique = second * (100.0 - uniqueness) / 100.0 > best
-    else:
-        unique = np.ones((H, W), bool)
-    cm = np.take_along_axis(S, np.clip(kk - 1, 0, D - 1), 0)[0].astype(np.float32)
-    cp = np.take_along_axis(S, np.clip(kk + 1, 0, D - 1), 0)[0].astype(np.float32)
-    edge = (k == 0) | (k == D - 1) | (cm >= _INVALID_COST) | (cp >= _INVALID_COST)
-    den = cm + cp - 2 * best
-    with np.errstate(divide="ignore", invalid="ignore"):
-        off = np.where((den > 0) & ~edge, (cm - cp) / (2 * den), 0.0)
-    d = (d0 + k + np.clip(off, -0.5, 0.5)).astype(np.float32)
-    d[best >= _INVALID_COST] = np.nan
-    d[~unique & np.isfinite(d)] = -np.inf  # marker: rejected by uniqueness
-    return d
-
-
-def _texture(left8, block):
-    import cv2
-    gx = cv2.Sobel(left8, cv2.CV_32F, 1, 0, ksize=3) / 4.0   # |dI/dx| in DN per px (Sobel gain 4)
-    return cv2.boxFilter(np.abs(gx), cv2.CV_32F, (block, block), borderType=cv2.BORDER_REPLICATE)
-
-
-def _block_sad(left8, right8, disp, block):
-    """Sum of absolute differences (8-bit DN) over the block between each left pixel's window and its
-    match in the right image at disparity ``disp`` (linear interpolation; NaN disparity -> 0 shift)."""
-    import cv2
-    H, W = left8.shape
-    u = np.arange(W, dtype=np.float32)[None, :] - np.nan_to_num(disp, nan=0.0).astype(np.float32)
-    v = np.repeat(np.arange(H, dtype=np.float32)[:, None], W, axis=1)
-    Rw = cv2.remap(right8.astype(np.float32), u.astype(np.float32), v, cv2.INTER_LINEAR,
-                   borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-    return cv2.boxFilter(np.abs(left8.astype(np.float32) - Rw), cv2.CV_32F, (block, block), normalize=False,
-                         borderType=cv2.BORDER_REPLICATE)
-
-
-def _zncc(left8, right8, disp, block):
-    """Normalised cross-correlation of the block around each left pixel and its match in the right image."""
-    import cv2
-    H, W = left8.shape
-    L = left8.astype(np.float32)
-    R = right8.astype(np.float32)
-    u = np.arange(W, dtype=np.float32)[None, :] - np.nan_to_num(disp, nan=0.0)
-    v = np.repeat(np.arange(H, dtype=np.float32)[:, None], W, axis=1)
-    Rw = cv2.remap(R, u.astype(np.float32), v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-    k = (block, block)
-    bf = lambda a: cv2.boxFilter(a, cv2.CV_32F, k, borderType=cv2.BORDER_REPLICATE)
-    mL, mR = bf(L), bf(Rw)
-    cov = bf(L * Rw) - mL * mR
-    vL = bf(L * L) - mL * mL
-    vR = bf(Rw * Rw) - mR * mR
-    with np.errstate(invalid="ignore", divide="ignore"):
-        z = cov / np.sqrt(np.maximum(vL, 1e-6) * np.maximum(vR, 1e-6))
-    z[(vL < 1e-3) | (vR < 1e-3)] = 0.0
-    return np.clip(np.nan_to_num(z, nan=0.0), 0.0, 1.0).astype(np.float32)
-
-
-def _refine_subpixel(left8, right8, disp, block, iters):
-    """Refine accepted disparities by minimising the zero-mean SSD of the block between the left image and
-    the right image shifted by the disparity (Lucas-Kanade along the epipolar line)."""
-    import cv2
-    H, W = left8.shape
-    L = left8.astype(np.float32)
-    R = right8.astype(np.float32)
-    Rx = cv2.Sobel(R, cv2.CV_32F, 1, 0, ksize=3) / 8.0
-    k = (block, block)
-    bf = lambda a: cv2.boxFilter(a, cv2.CV_32F, k, borderType=cv2.BORDER_REPLICATE)
-    valid = np.isfinite(disp)
-    d = np.where(valid, disp, 0.0).astype(np.float32)
-    v = np.repeat(np.arange(H, dtype=np.float32)[:, None], W, axis=1)
-    u0 = np.arange(W, dtype=np.float32)[None, :]
-    mL = bf(L)
-    for _ in range(int(iters)):
-        mapx = (u0 - d).astype(np.float32)
-        Rw = cv2.remap(R, mapx, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        Gw = cv2.remap(Rx, mapx, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        mR, mG = bf(Rw), bf(Gw)
-        # zero-mean residual e = (L - mL) - (Rw - mR); dRw/dd = -Gw
-        num = bf(L * Gw) - mL * mG - (bf(Rw * Gw) - mR * mG)
-        den = bf(Gw * Gw) - mG * mG
-        with np.errstate(divide="ignore", invalid="ignore"):
-            step = np.where(den > 1e-3, -num / den, 0.0)
-        # L(x) = R(x - d - delta) ~ Rw - delta * Gw, so e ~ -delta * Gw and delta = -sum(e G) / sum(G G)
-        d = d + np.clip(step, -0.5, 0.5).astype(np.float32)
-    out = np.where(valid & (np.abs(d - np.nan_to_num(disp)) <= 1.0), d, disp)
-    return out.astype(np.float32)
-
-
-def _subpixel_ssd(left8, right8, disp, block, step):
-    """Sub-pixel disparity of accepted pixels from the block's zero-mean SSD between the left image and the
-    right image shifted by ``disp + o`` for ``o`` in ``-1, -1 + step, ..., 1`` (cubic interpolation), with a
-    parabola through the lowest interior sample and its two neighbours. Zero-mean: the two imagers see a
-    glossy surface with different brightness. NaN stays NaN; returns float32."""
-    import cv2
-    H, W = left8.shape
-    L = left8.astype(np.float32)
-    R = right8.astype(np.float32)
-    ksz = (block, block)
-    bf = lambda a: cv2.boxFilter(a, cv2.CV_32F, ksz, borderType=cv2.BORDER_REPLICATE)
-    valid = np.isfinite(disp)
-    d0 = np.where(valid, disp, 0.0).astype(np.float32)
-    v = np.repeat(np.arange(H, dtype=np.float32)[:, None], W, axis=1)
-    u0 = np.arange(W, dtype=np.float32)[None, :] - d0
-    n = int(round(2.0 / step))
-    offs = np.linspace(-1.0, 1.0, n + 1).astype(np.float32)
-    Lz = L - bf(L)
-    cost = np.empty((n + 1, H, W), np.float32)
-    for i, o in enumerate(offs):
-        Rw = cv2.remap(R, u0 - o, v, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE)
-        e = Lz - (Rw - bf(Rw))
-        cost[i] = bf(e * e)
-    k = np.clip(np.argmin(cost, axis=0), 1, n - 1)[None]
-    cm = np.take_along_axis(cost, k - 1, 0)[0]
-    c0 = np.take_along_axis(cost, k, 0)[0]
-    cp = np.take_along_axis(cost, k + 1, 0)[0]
-    den = cm + cp - 2 * c0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        frac = np.where(den > 0, (cm - cp) / (2 * den), 0.0)
-    out = d0 + offs[k[0]] + np.clip(frac, -0.5, 0.5) * np.float32(step)
-    # the aggregator's value is off by at most half a pixel (its rounding interval) where the SSD has a real
-    # minimum; a fit farther away comes from a window without texture of its own (noise, or a neighbour's
-    # texture at another disparity), so the aggregator's value is kept there
-    out = np.where(np.abs(out - d0) <= 0.5, out, d0)
-    return np.where(valid, out, np.nan).astype(np.float32)
-
-
-def _lr_consistent(dl, dr, tol):
-    """|d_L(x) - d_R(x - d_L(x))| <= tol (right disparity sampled at the nearest pixel)."""
-    H, W = dl.shape
-    x = np.arange(W)[None, :]
-    xr = np.rint(x - np.nan_to_num(dl, nan=-1e6)).astype(np.int64)
-    ok = np.isfinite(dl) & (xr >= 0) & (xr < W)
-    rows = np.repeat(np.arange(H)[:, None], W, axis=1)
-    drs = np.full(dl.shape, np.nan, np.float32)
-    drs[ok] = dr[rows[ok], xr[ok]]
-    with np.errstate(invalid="ignore"):
-        return ok & np.isfinite(drs) & (np.abs(dl - drs) <= tol)
-
-
-def match(left8: np.ndarray, right8: np.ndarray, p: MatcherParams) -> MatchResult:
-    """Match a rectified 8-bit pair; the left image is the reference.
-
-    Parameters
-    ----------
-    left8, right8 : (H, W) uint8, rectified (rows are epipolar lines; the right imager is at +x)
-    p : MatcherParams
-
-    Returns
-    -------
-    MatchResult
-    """
-    import cv2
-    t0 = time.perf_counter()
-    left8 = np.ascontiguousarray(left8, dtype=np.uint8)
-    right8 = np.ascontiguousarray(right8, dtype=np.uint8)
-    H, W = left8.shape
-    tim = {}
-    reason = np.zeros((H, W), np.uint16)
-    if p.cost == "sad":
-        # OpenCV's SGBM rejects only by its uniqueness test here (LR check and speckles are ours)
-        dl = _sgbm(left8, right8, p, p.uniqueness_ratio)
-        reason[~np.isfinite(dl)] |= int(Invalid.UNIQUENESS)
-        raw = dl.copy()
-        tim["cost_aggregate"] = time.perf_counter() - t0
-        t1 = time.perf_counter()
-        if p.lr_check:
-            # right-reference disparity: match the mirrored pair (mirrored right image as reference)
-            drf = _sgbm(np.ascontiguousarray(right8[:, ::-1]), np.ascontiguousarray(left8[:, ::-1]), p, 0.0)
-            dr = np.ascontiguousarray(drf[:, ::-1])
-        tim["right_reference"] = time.perf_counter() - t1
-    else:
-        dl, dr = _census_sgm(left8, right8, p, p.uniqueness_ratio)
-        rej = np.isneginf(dl)
-        reason[rej] |= int(Invalid.UNIQUENESS)
-        raw = dl.copy()
-        raw[rej] = np.nan
-        dl[rej] = np.nan
-        tim["cost_aggregate"] = time.perf_counter() - t0
-    t2 = time.perf_counter()
-    if p.lr_check:
-        ok = _lr_consistent(dl, dr, p.lr_max_diff_px)
-        fail = np.isfinite(dl) & ~ok
-        reason[fail] |= int(Invalid.LR_CHECK)
-        dl[fail] = np.nan
-    # pixels the search never produced a candidate for (nothing matched at all)
-    reason[~np.isfinite(raw) & (reason == 0)] |= int(Invalid.LOW_CONFIDENCE)
-    win = p.confidence_window or max(p.block_size, 5)
-    if p.texture_threshold > 0:
-        low = _texture(left8, win) < p.texture_threshold
-        reason[low] |= int(Invalid.LOW_TEXTURE)
-        dl[low] = np.nan
-    if p.reject_range_edge:
-        with np.errstate(invalid="ignore"):
-            edge = np.isfinite(dl) & ((dl >= p.max_disparity - 0.5) | (dl <= p.min_disparity + 0.5))
-        reason[edge] |= int(Invalid.LOW_CONFIDENCE)
-        dl[edge] = np.nan
-    if p.min_block_cost > 0:
-        flat = np.isfinite(dl) & (_block_sad(left8, right8, dl, p.block_size) < p.min_block_cost)
-        reason[flat] |= int(Invalid.LOW_CONFIDENCE)
-        dl[flat] = np.nan
-    conf = _zncc(left8, right8, np.where(np.isfinite(raw), raw, 0.0).astype(np.float32), win)
-    if p.confidence_threshold > 0:
-        lowc = np.isfinite(dl) & (conf < p.confidence_threshold)
-        reason[lowc] |= int(Invalid.LOW_CONFIDENCE)
-        dl[lowc] = np.nan
-    tim["checks"] = time.perf_counter() - t2
-    t3 = time.perf_counter()
-    if p.subpixel_ssd_step > 0:
-        dl = _subpixel_ssd(left8, right8, dl, p.block_size, p.subpixel_ssd_step)
-    if p.subpixel_refine_iters > 0:
-        dl = _refine_subpixel(left8, right8, dl, p.block_size, p.subpixel_refine_iters)
-    t4 = time.perf_counter()
-    tim["subpixel"] = t4 - t3
-    # sub-pixel quantisation to the device's fractional bits
-    q = float(1 << p.subpixel_bits)
-    dl = np.round(dl * q) / q
-    if p.speckle_window_px > 0:
-        scale = 16
-        d16 = np.where(np.isfinite(dl), np.round(dl * scale), -scale).astype(np.int16)
-        before = d16 >= 0
-        cv2.filterSpeckles(d16, -scale, p.speckle_window_px, max(1, int(round(p.speckle_range_px * scale))))
-        removed = before & (d16 < 0)
-        reason[removed] |= int(Invalid.FILTERED)
-        dl[removed] = np.nan
-    if p.median_kernel and p.median_kernel > 1:
-        dz = np.nan_to_num(dl, nan=0.0).astype(np.float32)
-        if p.median_kernel <= 5:
-            med = cv2.medianBlur(dz, p.median_kernel)
-        else:
-            from scipy import ndimage
-            med = ndimage.median_filter(dz, size=p.median_kernel, mode="nearest")
-        newly_invalid = np.isfinite(dl) & (med <= 0)
-        reason[newly_invalid] |= int(Invalid.FILTERED)
-        filled = ~np.isfinite(dl) & (med > 0)
-        reason[filled] = 0
-        dl = np.where(med > 0, med, np.nan).astype(np.float32)
-        dl = np.round(dl * q) / q
-    tim["filters"] = time.perf_counter() - t4
-    reason[np.isfinite(dl)] = 0
-    return MatchResult(dl.astype(np.float32), conf, reason, raw, tim)
-
-
-def assign_reasons(reason: np.ndarray, disparity_px: np.ndarray, raw_disparity_px: np.ndarray,
-                   truth_depth_m: np.ndarray | None = None) -> np.ndarray:
-    """Attribute why rejected pixels failed (does not reject anything).
-
-    * ``NO_OVERLAP``: the disparity the pixel's row carries just to its right (nearest accepted pixel)
-      would put its match left of the right image (``u - d < 0``): the left band without overlap.
-    * ``NO_RETURN``: nothing is there (the exact truth has no surface), so no light and no texture.
-
-    Returns a new uint16 array.
-    """
-    out = np.asarray(reason, dtype=np.uint16).copy()
-    H, W = disparity_px.shape
-    valid = np.isfinite(disparity_px)
-    # nearest accepted disparity to the right in the same row (backward fill)
-    idx = np.where(valid, np.arange(W)[None, :], W)
-    nxt = np.minimum.accumulate(idx[:, ::-1], axis=1)[:, ::-1]
-    has = nxt < W
-    rows = np.repeat(np.arange(H)[:, None], W, axis=1)
-    dnext = np.full((H, W), np.nan, np.float32)
-    dnext[has] = disparity_px[rows[has], nxt[has]]
-    u = np.arange(W)[None, :]
-    band = ~valid & has & (u - dnext < 0)
-    out[band] |= np.uint16(int(Invalid.NO_OVERLAP))
-    if truth_depth_m is not None:
-        out[~valid & ~np.isfinite(truth_depth_m)] |= np.uint16(int(Invalid.NO_RETURN))
-    out[valid] = 0
-    return out
-
-
 # ---------------------------------------------------------------------------------------------------
 # registration to another camera
 def register_depth(depth_m: np.ndarray, K_src, T_dst_src: np.ndarray, K_dst, footprint: bool = True) -> np.ndarray:
     """Reproject a depth map into another camera, as librealsense's ``align`` does (each depth pixel fills
     the colour pixels its area covers): the one registration of the project
     (:func:`simsensors.geometry.register_depth`), with this module's argument order."""
-    from ..geometry import register_depth as _register
-    return _register(depth_m, K_src, K_dst, T_dst_src, footprint=footprint)
+    return _register_depth(depth_m, K_src, K_dst, T_dst_src, footprint=footprint)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -829,10 +277,8 @@ class StereoSensor:
 
     def check_params(self) -> None:
         """The matcher's settings (:class:`MatcherParams` checks them) and the render choices (band, sampler,
-        integrator) of the pair, at construction: until stop 17 a bad ``block_size`` or ``matcher_cost``
-        surfaced only after both images had been rendered."""
-        from ..render import mitsuba_backend as mb
-        from ..render.request import Imager
+        integrator) of the pair, at construction, so that a bad ``block_size`` or ``matcher_cost`` does not
+        surface only after both images have been rendered."""
         p = self.params
         self.matcher_params()
         Imager("check", self.intrinsics, np.eye(4), band=p.band, spp=p.spp, integrator=p.integrator,
@@ -843,13 +289,11 @@ class StereoSensor:
     # -- geometry ----------------------------------------------------------------------------------
     @property
     def intrinsics(self):
-        from ..scene.camera import Intrinsics
         p = self.params
         return Intrinsics.from_fov(p.width, p.height, p.fov_x_deg)
 
     @property
     def rgb_intrinsics(self):
-        from ..scene.camera import Intrinsics
         p = self.params
         return Intrinsics.from_fov(p.rgb_width, p.rgb_height, p.rgb_fov_x_deg)
 
@@ -859,7 +303,6 @@ class StereoSensor:
         return min_depth_m(self.intrinsics.fx, self.params.baseline_m, self.matcher_params().max_disparity)
 
     def plan(self, scene, T_world_cam, seed):
-        from ..render.request import Imager, RenderRequest
         p = self.params
         K = self.intrinsics
         # denoise: passive (scene-lit) pairs only; a projected pattern is high-frequency light the
@@ -889,8 +332,6 @@ class StereoSensor:
     streams_state = True
 
     def process(self, views, scene, T_world_cam, seed, stream=None):
-        from ..frame import Frame, Truth
-        from .base import seed_sequence
         p = self.params
         K = self.intrinsics
         model = self.imager_model()
@@ -901,7 +342,6 @@ class StereoSensor:
         if rl.ndim == 3:
             rl, rr = rl[..., :3].mean(-1), rr[..., :3].mean(-1)
         tim = {}
-        t0 = time.perf_counter()
         exposure = (auto_exposure_us(rl, model, p.gain, p.ae_setpoint, p.exposure_limits_us)
                     if p.auto_exposure else float(p.exposure_us))
         state = {} if stream is None else stream     # post-processing state (temporal filter) of the stream
@@ -940,7 +380,6 @@ class StereoSensor:
         reason[invalid & sat_l] |= np.uint16(int(Invalid.SATURATED))
         if self.emitters(T_world_cam):
             # no pattern reaches the pixel: the brightest pixel of its window stays in the noise floor
-            import cv2
             win = np.ones((mp.block_size, mp.block_size), np.uint8)
             floor_dn = 4.0 * model.read_noise_e * (2 ** model.adc_bits - 1) / model.full_well_e * (p.gain / model.unity_gain)
             dark = cv2.dilate(dn_l, win) <= max(floor_dn, 2.0)
