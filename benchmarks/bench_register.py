@@ -68,7 +68,8 @@ def main(argv=None):
                      "numpy_footprint_s": round(t_np, 4),
                      "ratio_compiled_vs_numpy_footprint": round(t_f / t_np, 3), "compiled_equals_numpy": same,
                      "fill_nearest": round(float(np.isfinite(register_depth(d, Kd, Kc, T)).mean()), 4),
-                     "fill_footprint": round(float(np.isfinite(register_depth(d, Kd, Kc, T, footprint=True)).mean()), 4)}
+                     "fill_footprint": round(float(np.isfinite(register_depth(d, Kd, Kc, T,
+                                                                              footprint=True)).mean()), 4)}
     print(json.dumps(out, indent=2))
 
 

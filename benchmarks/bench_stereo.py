@@ -8,10 +8,10 @@ Usage::
 Targets (issue 6): D415 <= 2 s warm, OAK-D-Lite <= 1 s warm, on 2 cores. The breakdown is taken from the
 renderer's per-imager timings and the sensor's processing timings: render left (truth + image), render
 right, match (cost/aggregation, checks, sub-pixel refinement), filters (matcher speckle/median +
-post-processing), other (exposure/noise, flags, scene conversion). Median over the repeats after one warm-up capture. Also reports
-the process CPU time (``cpu_s``, all threads) and the host load average, since wall times on a shared
-host grow with other processes' load. The baselines of ``--denoise`` and ``--filters`` are the numpy oracles
-of ``tests/oracles`` (this script puts ``tests/`` on ``sys.path``).
+post-processing), other (exposure/noise, flags, scene conversion). Median over the repeats after one warm-up
+capture. Also reports the process CPU time (``cpu_s``, all threads) and the host load average, since wall
+times on a shared host grow with other processes' load. The baselines of ``--denoise`` and ``--filters`` are
+the numpy oracles of ``tests/oracles`` (this script puts ``tests/`` on ``sys.path``).
 """
 from __future__ import annotations
 

@@ -230,8 +230,8 @@ def test_conductors_are_left_unfiltered():
 def test_features_rendered_apart_equal_the_wrapped_aov_render(sampler, integrator):
     """The denoiser's radiance and feature channels come from two renders (the integrator, then an aov-only
     one with the same sensor, sampler and seed); Mitsuba's aov integrator wrapped around the integrator gives
-    the same radiance bit for bit (it draws no samples of its own) and the same features to rounding. A scene with a glossy sphere, a
-    textured wall and a depth edge, so that the samples differ between pixels."""
+    the same radiance bit for bit (it draws no samples of its own) and the same features to rounding. A scene
+    with a glossy sphere, a textured wall and a depth edge, so that the samples differ between pixels."""
     from simsensors.render import mitsuba_backend as mb
     from simsensors.render import variant
     from simsensors.render.request import Imager

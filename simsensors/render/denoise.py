@@ -330,7 +330,8 @@ def _demodulate_aov_kernel(x, rays, ic, near, R, excl, use_excl, centre, has_cen
                                                  + np.float32(c2 * c2))))
             si = x[y, u, 10]
             r_si = np.float32(np.rint(si))
-            pure = (d > np.float32(0.0)) and (norm > np.float32(0.99)) and (abs(np.float32(si - r_si)) < np.float32(1e-3))
+            pure = ((d > np.float32(0.0)) and (norm > np.float32(0.99))
+                    and (abs(np.float32(si - r_si)) < np.float32(1e-3)))
             if pure and use_excl:
                 # clipped to the table in float first (an index beyond int64 has no defined conversion)
                 fi = 0.0 if r_si < 0.0 else (float(n_excl - 1) if r_si > float(n_excl - 1) else float(r_si))

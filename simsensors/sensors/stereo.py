@@ -15,16 +15,16 @@ Physical chain of a stereo depth camera and where each observed effect comes fro
 2. **Surface** (the materials of the scene, rendered per band): a uniform albedo gives no texture for a
    passive camera; glossy/specular surfaces reflect a highlight whose position differs between the two
    views, so the two images disagree there; dark surfaces return little light (low signal-to-noise).
-3. **Imager** (:func:`~simsensors.sensors.imager.expose`): radiance becomes electrons (exposure time x responsivity), shot noise and
-   read noise, analogue gain, clipping at full scale (saturation) and quantisation to the ADC bit depth;
-   a small optical blur (lens PSF) precedes it; a laser projector's light also carries speckle, different in
-   each imager (:func:`~simsensors.sensors.imager.laser_speckle`). Noise on the images becomes disparity
-   noise in the matcher: depth noise grows about with z^2 because z = f b / d (Keselman et al. 2017,
-   "Intel RealSense Stereoscopic Depth Cameras", CVPR workshops).
-4. **Processing** (:func:`~simsensors.sensors.stereo_core.match`): a rectified pair is matched along rows. Cost (SAD/Birchfield-Tomasi on
-   the x-gradient image via OpenCV's StereoSGBM, or a census transform with Hamming cost: blind to a
-   brightness difference between the views, e.g. from a glossy surface), semi-global
-   aggregation, winner-take-all, uniqueness (second-peak) test, left-right consistency, texture and
+3. **Imager** (:func:`~simsensors.sensors.imager.expose`): radiance becomes electrons (exposure time x
+   responsivity), shot noise and read noise, analogue gain, clipping at full scale (saturation) and
+   quantisation to the ADC bit depth; a small optical blur (lens PSF) precedes it; a laser projector's light
+   also carries speckle, different in each imager (:func:`~simsensors.sensors.imager.laser_speckle`). Noise
+   on the images becomes disparity noise in the matcher: depth noise grows about with z^2 because
+   z = f b / d (Keselman et al. 2017, "Intel RealSense Stereoscopic Depth Cameras", CVPR workshops).
+4. **Processing** (:func:`~simsensors.sensors.stereo_core.match`): a rectified pair is matched along rows.
+   Cost (SAD/Birchfield-Tomasi on the x-gradient image via OpenCV's StereoSGBM, or a census transform with
+   Hamming cost: blind to a brightness difference between the views, e.g. from a glossy surface),
+   semi-global aggregation, winner-take-all, uniqueness (second-peak) test, left-right consistency, texture and
    confidence thresholds, sub-pixel interpolation quantised to the device's fractional bits, speckle and
    median filtering. The band at the left edge without depth emerges from the disparity search: a left
    pixel whose match lies left of the right image has no correct candidate and fails the checks
@@ -381,7 +381,8 @@ class StereoSensor:
         if self.emitters(T_world_cam):
             # no pattern reaches the pixel: the brightest pixel of its window stays in the noise floor
             win = np.ones((mp.block_size, mp.block_size), np.uint8)
-            floor_dn = 4.0 * model.read_noise_e * (2 ** model.adc_bits - 1) / model.full_well_e * (p.gain / model.unity_gain)
+            floor_dn = (4.0 * model.read_noise_e * (2 ** model.adc_bits - 1) / model.full_well_e
+                        * (p.gain / model.unity_gain))
             dark = cv2.dilate(dn_l, win) <= max(floor_dn, 2.0)
             reason[invalid & dark & np.isfinite(vl.depth_m)] |= np.uint16(int(Invalid.SHADOW))
         oor = np.isfinite(depth) & ((depth < p.min_range_m) | (depth > p.max_range_m))

@@ -85,14 +85,15 @@ def sgm_disparities(cl, cr, num_disparities: int, d0: int, worst: int, P1, P2, u
     (right-reference) disparity from the same volume. NaN where a pixel has no candidate. The search is
     limited to candidates inside the other image. Volumes are pixel-major ``(H, W, D)`` scratch volumes of
     this thread (:mod:`simsensors.sensors.sgm_kernels`)."""
-    from . import sgm_kernels as K              # deferred: numba (0.35 s) and its cached kernels load on use
+    from .sgm_kernels import (  # deferred: numba (0.35 s) and its cached kernels load on use
+        box_sum_hwd, census_cost_volume_hwd, sgm_aggregate_hwd, wta_hwd)
     if d0 < 0:
         raise ValueError(f"the census matcher searches disparities >= 0, got min_disparity {d0}")
-    C = K.census_cost_volume_hwd(cl, cr, num_disparities, d0, worst, pooled=True, depthai=depthai_cost)
+    C = census_cost_volume_hwd(cl, cr, num_disparities, d0, worst, pooled=True, depthai=depthai_cost)
     if block > 1:
-        C = K.box_sum_hwd(C, block, pooled=True)
-    S = K.sgm_aggregate_hwd(C, P1, P2, pooled=True)
-    return K.wta_hwd(S, uniqueness, d0)
+        C = box_sum_hwd(C, block, pooled=True)
+    S = sgm_aggregate_hwd(C, P1, P2, pooled=True)
+    return wta_hwd(S, uniqueness, d0)
 
 
 def _census_sgm(left8, right8, p: MatcherParams, uniqueness: float):
@@ -136,7 +137,9 @@ def _zncc(left8, right8, disp, block):
     v = np.repeat(np.arange(H, dtype=np.float32)[:, None], W, axis=1)
     Rw = cv2.remap(R, u.astype(np.float32), v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
     k = (block, block)
-    bf = lambda a: cv2.boxFilter(a, cv2.CV_32F, k, borderType=cv2.BORDER_REPLICATE)
+
+    def bf(a):
+        return cv2.boxFilter(a, cv2.CV_32F, k, borderType=cv2.BORDER_REPLICATE)
     mL, mR = bf(L), bf(Rw)
     cov = bf(L * Rw) - mL * mR
     vL = bf(L * L) - mL * mL
@@ -155,7 +158,9 @@ def _refine_subpixel(left8, right8, disp, block, iters):
     R = right8.astype(np.float32)
     Rx = cv2.Sobel(R, cv2.CV_32F, 1, 0, ksize=3) / 8.0
     k = (block, block)
-    bf = lambda a: cv2.boxFilter(a, cv2.CV_32F, k, borderType=cv2.BORDER_REPLICATE)
+
+    def bf(a):
+        return cv2.boxFilter(a, cv2.CV_32F, k, borderType=cv2.BORDER_REPLICATE)
     valid = np.isfinite(disp)
     d = np.where(valid, disp, 0.0).astype(np.float32)
     v = np.repeat(np.arange(H, dtype=np.float32)[:, None], W, axis=1)
@@ -186,7 +191,9 @@ def _subpixel_ssd(left8, right8, disp, block, step):
     L = left8.astype(np.float32)
     R = right8.astype(np.float32)
     ksz = (block, block)
-    bf = lambda a: cv2.boxFilter(a, cv2.CV_32F, ksz, borderType=cv2.BORDER_REPLICATE)
+
+    def bf(a):
+        return cv2.boxFilter(a, cv2.CV_32F, ksz, borderType=cv2.BORDER_REPLICATE)
     valid = np.isfinite(disp)
     d0 = np.where(valid, disp, 0.0).astype(np.float32)
     v = np.repeat(np.arange(H, dtype=np.float32)[:, None], W, axis=1)

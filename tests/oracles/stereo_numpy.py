@@ -16,8 +16,8 @@ import numpy as np
 from simsensors.sensors.oak import penalty_tables
 from simsensors.sensors.sgm_kernels import INVALID_COST as _INVALID
 
-__all__ = ["INVALID_COST", "census_transform", "census_mean", "cost_volume", "cost_volume_depthai",
-           "sgm_aggregate", "invalidate_outside", "wta", "right_volume", "wta_pair", "census_sgm", "depthai_disparities"]
+__all__ = ["INVALID_COST", "census_transform", "census_mean", "cost_volume", "cost_volume_depthai", "sgm_aggregate",
+           "invalidate_outside", "wta", "right_volume", "wta_pair", "census_sgm", "depthai_disparities"]
 
 #: the cost of a candidate without a match (as the kernels' ``INVALID_COST``)
 INVALID_COST = np.int16(_INVALID)
