@@ -54,6 +54,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..depth_scores import depth_metrics
 from ..frame import Frame, Truth
 from ..render.request import Imager, RenderRequest
 from ..scene.camera import Intrinsics
@@ -383,9 +384,8 @@ def nyu_like_metrics(params: MonocularParams | None = None, n_images: int = 200,
 
     Each image is a box room seen from inside (floor, walls, ceiling: planar depth), whose scale is
     drawn so that the per-image median depth is lognormal around 2.5 m with 0.3 spread in log (NYU v2
-    indoor scenes, estimate). Returns :func:`simsensors.metrology.depth_metrics` over all pixels as a dict.
+    indoor scenes, estimate). Returns :func:`simsensors.depth_scores.depth_metrics` over all pixels as a dict.
     """
-    from ..metrology.depth_scores import depth_metrics
     p = params or MonocularParams()
     model = Monocular(**{k: getattr(p, k) for k in p.__dataclass_fields__})
     rng = np.random.default_rng(np.random.SeedSequence([seed, 0x4E5955]))
