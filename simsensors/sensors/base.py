@@ -2,20 +2,42 @@
 
 A sensor subclass defines ``name``, a parameter dataclass ``Params`` (every physical constant cited in
 its field comments), ``presets`` (name -> overrides), :meth:`plan` and :meth:`process`.
+
+Every numeric field of ``Params`` declares the values it may take where it is defined, with one of the
+field helpers here (a :class:`Rule` in the field's metadata)::
+
+    @dataclass(frozen=True)
+    class MyParams:
+        width: int = count(640)                     # >= 1
+        baseline_m: float = positive(0.05)          # > 0
+        dot_fill: float = unit_interval(0.1)        # [0, 1]
+        offset_m: tuple = vector(3, (0.0, 0.0, 0.0))   # three finite numbers
+
+The constructor refuses values that break them (:func:`rule_problems`, naming the field, the value and the
+rule) before anything is rendered; what needs more than one field's rule goes in the dataclass's
+``__post_init__`` or in :meth:`Sensor.check_params`.
 """
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
+import typing
 from typing import ClassVar
 
 import numpy as np
 
 from ..frame import Frame
+from ..geometry import rigid_transform_problem
+from ..render import render
 from ..render.request import RenderRequest
+from ..scene.loading import object_containing
+from ..scene.scene import Scene
 
-__all__ = ["Sensor", "seed_sequence"]
+__all__ = ["Sensor", "seed_sequence", "check_seed", "Rule", "RULE_KEY", "rule", "finite", "positive", "non_negative",
+           "at_least", "count", "in_range", "unit_interval", "open_unit", "percent", "fov", "one_of", "vector",
+           "field_rules", "rule_problems", "check_rules"]
 
 
 def _prefixed(sensor: str, e: Exception) -> str:
@@ -33,8 +55,6 @@ def seed_sequence(seed: int, *keys) -> np.random.Generator:
 
 def _allows_none(Params, f) -> bool:
     """Whether the annotation of field ``f`` admits None (``X | None``, ``Optional[X]``)."""
-    import typing
-
     try:
         hint = typing.get_type_hints(Params).get(f.name, f.type)
     except Exception:  # noqa: BLE001 - an unresolvable annotation: read its text
@@ -71,114 +91,235 @@ def _check_param_types(sensor: str, Params, params: dict) -> None:
             ok = isinstance(v, (tuple, list, np.ndarray))
             want = f"a list of {len(d)}"
         else:
-            continue  # None, dataclasses: the Params' own checks decide (tuples' contents: _check_param_ranges)
+            continue  # None, dataclasses: the Params' own checks decide (tuples' contents: their Rule)
         if not ok:
             bad.append(f"{f.name}={v!r} ({type(v).__name__}; expected {want}, like the default {d!r})")
     if bad:
         raise ValueError(f"sensor {sensor!r}: parameter(s) of the wrong type: {'; '.join(bad)}")
 
 
-#: fields that count something and must be at least 1 (image sizes, samples, disparities, bits, frames)
-_AT_LEAST_ONE = ("width", "height", "rgb_width", "rgb_height", "spp", "num_disparities", "block_size",
-                 "adc_bits", "temporal_frames", "pattern_oversample", "subpixel_steps", "output_step",
-                 "window_px")
-#: fields that must be a positive number (lengths and scales a sensor divides by, signal levels, exposure
-#: times, a light's power: zero or less gives no image or a division by zero)
-_POSITIVE = ("baseline_m", "fx", "fy", "disparity_units_per_px", "pattern_px_per_deg", "max_range_m",
-             "gain", "responsivity_e", "full_well_e", "signal_e_at_1m", "signal_e_1m", "exposure_us",
-             "exposure_ms", "exposure_min_ms", "exposure_max_ms", "dot_pitch_deg", "dot_fwhm_deg", "cw_freq_mhz",
-             "depth_units_m", "projector_intensity", "led_intensity_w_sr",
-             "led_half_power_deg", "projector_sampling_weight", "ref_distance_m", "render_near_m",
-             "scale_prior_depth_m", "search_min_m", "search_max_m", "min_depth_m", "max_depth_m")
-#: fields that must not be negative (noise levels, spreads, penalties, tolerances, counts that may be 0)
-_NON_NEGATIVE = ("read_noise_e", "p1", "p2", "penalty_p1", "penalty_p2", "min_block_cost", "spatial_delta",
-                 "temporal_delta", "outlier_tolerance_mm", "spatial_sigma_k", "vignetting_exponent",
-                 "lowfreq_sigma", "log_scale_sigma", "offset_sigma_m", "texture_gain", "edge_rel",
-                 "min_contrast_snr", "min_ncc_margin", "pattern_seed", "max_bounces", "rr_after_bounces",
-                 "temporal_persistence", "hole_filling_mode", "speckle_max_diff_px",
-                 "projector_power_w")                    # 0: the projector dark (passive stereo)
-#: fractions, shares and contrasts: within [0, 1]
-_UNIT_INTERVAL = ("speckle_contrast", "scatter_fraction", "indirect_fraction", "auto_exposure_target",
-                  "ae_setpoint", "trail_strength", "dot_fill", "max_saturated_share", "spatial_alpha",
-                  "temporal_alpha")
-#: fields whose value is a percentage: within [0, 100]
-_PERCENT = ("auto_exposure_percentile", "uniqueness_ratio")
-#: fields that must lie in (0, 1]: a zero would stop what they scale (Russian roulette survival, the share
-#: of the set-point and of the dots a pixel needs, the ToF's stray-light blur width, which OpenCV refuses at 0)
-_OPEN_UNIT = ("rr_survival", "auto_exposure_target", "ae_setpoint", "dot_fill", "scatter_sigma_frac")
-#: the most bits an imager's ADC can have here (8-bit images are shifted down from it; 64 overflowed)
-_MAX_ADC_BITS = 16
+# ---------------------------------------------------------------------------------------------------
+# parameter rules: each numeric field of a parameter dataclass states the values it may take where it is
+# defined, in its field metadata (``width: int = count(640)``, ``gain: float = positive(16.0)``); one
+# checker (:func:`rule_problems`) reads them for every sensor and for the nested dataclasses
+# (:class:`~simsensors.sensors.stereo.MatcherParams`, ...), which call :func:`check_rules` themselves.
+
+#: the key of a field's :class:`Rule` in its ``dataclasses.field`` metadata
+RULE_KEY = "simsensors.rule"
 
 
-def _check_param_ranges(sensor: str, Params, values: dict) -> None:
-    """Refuse resolved parameter values no device can have, by the field's name (one rule for every sensor,
-    before anything is rendered): counts (``width``, ``height``, ``spp``, ``*_spp`` ...) at least 1, fields
-    of view (``*fov*_deg``) inside (0, 180) deg, lengths a sensor divides by, signal levels, gains, exposure
-    times and light powers positive (:data:`_POSITIVE`), noise levels, penalties and tolerances not negative
-    (:data:`_NON_NEGATIVE`), fractions within [0, 1] (:data:`_UNIT_INTERVAL`, :data:`_OPEN_UNIT` without 0),
-    percentages within [0, 100], ``adc_bits`` at most 16, ``min_range_m`` below ``max_range_m``, pixel
-    sizes (``*_px``), thresholds and iteration counts not negative, tuples of numbers (offsets, sizes,
-    exposure limits) finite, and no NaN anywhere (an infinite value only where the default is infinite, e.g.
-    the ideal sensor's ``max_range_m``). A sensor's own ``__post_init__`` and :meth:`Sensor.check_params`
-    check its particular ranges."""
-    bad = []
-    for f in dataclasses.fields(Params):
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, (bool, np.bool_))
+
+
+def _fmt(x: float) -> str:
+    return str(int(x)) if float(x).is_integer() else repr(float(x))
+
+
+@dataclasses.dataclass(frozen=True)
+class Rule:
+    """The values a numeric parameter may take.
+
+    A number inside the interval from ``lo`` to ``hi`` (each end closed unless ``lo_open`` / ``hi_open``),
+    or, with ``choices``, equal to one of them; never NaN, infinite only where ``inf_ok`` (then ``+inf``
+    alone: an unlimited range). With ``size``:
+    a tuple (or list, array) of that many numbers, each finite and inside the interval, and non-decreasing
+    where ``ordered`` (a lower and an upper limit). ``below`` / ``at_most`` name another field of the same
+    dataclass this value must stay below / not exceed (checked once every field passes its own rule, and
+    only where both are set). ``what`` names the kind of quantity in the message ("a percentage"),
+    ``unit`` follows the interval ("deg"). ``Rule()``: any finite number.
+    """
+
+    lo: float = -math.inf
+    hi: float = math.inf
+    lo_open: bool = False
+    hi_open: bool = False
+    what: str = ""
+    unit: str = ""
+    inf_ok: bool = False
+    size: int | None = None
+    ordered: bool = False
+    below: str | None = None
+    at_most: str | None = None
+    choices: tuple | None = None
+
+    def text(self) -> str:
+        """The rule in words, e.g. ``must be positive``, ``must lie in (0, 1]``, ``a percentage: must lie in
+        [0, 100]``, ``each must be positive`` (a tuple)."""
+        lo, hi = float(self.lo), float(self.hi)
+        if self.choices is not None:
+            s = f"be one of {', '.join(_fmt(c) for c in self.choices)}"
+        elif math.isinf(lo) and math.isinf(hi):
+            s = "be finite"
+        elif math.isinf(hi):
+            s = ("be positive" if lo == 0 and self.lo_open else "not be negative" if lo == 0
+                 else f"{'exceed' if self.lo_open else 'be at least'} {_fmt(lo)}")
+        elif math.isinf(lo):
+            s = f"{'be below' if self.hi_open else 'be at most'} {_fmt(hi)}"
+        else:
+            s = f"lie in {'(' if self.lo_open else '['}{_fmt(lo)}, {_fmt(hi)}{')' if self.hi_open else ']'}"
+        if self.unit:
+            s += f" {self.unit}"
+        s = f"each must {s}" if self.size is not None else f"must {s}"
+        return f"{self.what}: {s}" if self.what else s
+
+    def inside(self, x: float) -> bool:
+        """Whether the number ``x`` (not NaN) satisfies the interval."""
+        if math.isinf(x) and not (self.inf_ok and x > 0):
+            return False
+        if self.choices is not None:
+            return any(x == float(c) for c in self.choices)
+        lo_ok = x > self.lo if self.lo_open else x >= self.lo
+        hi_ok = x < self.hi if self.hi_open else x <= self.hi
+        return lo_ok and hi_ok
+
+    def problem(self, name: str, value, default=dataclasses.MISSING) -> str | None:
+        """What is wrong with ``value`` for the field ``name`` (None: nothing, or not a number to judge:
+        None, a bool, a string, a nested dataclass; their own checks decide)."""
+        if self.size is not None:
+            return self._vector_problem(name, value, default)
+        if value is None or not _is_number(value):
+            return None
+        x = float(value)
+        if math.isnan(x):
+            return f"{name} is NaN ({self.text()})"
+        if math.isinf(x) and not (self.inf_ok and x > 0):
+            return f"{name}={value} (must be finite)"
+        return None if self.inside(x) else f"{name}={value} ({self.text()})"
+
+    def _vector_problem(self, name, value, default) -> str | None:
+        if value is None or isinstance(value, (bool, np.bool_, str)):
+            return None
+        like = f", like the default {default!r}" if default is not dataclasses.MISSING else ""
+        if (not isinstance(value, (tuple, list, np.ndarray)) or len(value) != self.size
+                or not all(_is_number(x) for x in value)):
+            return f"{name}={value!r} (expected {self.size} numbers{like})"
+        xs = [float(x) for x in value]
+        if not all(math.isfinite(x) for x in xs):
+            return f"{name}={value!r} (must be finite)"
+        if not all(self.inside(x) for x in xs):
+            return f"{name}={value!r} ({self.text()})"
+        if self.ordered and any(a > b for a, b in zip(xs, xs[1:])):
+            return f"{name}={value!r} (the lower limit must not exceed the upper one)"
+        return None
+
+
+def rule(default=dataclasses.MISSING, r: Rule | None = None, **kw) -> dataclasses.Field:
+    """A dataclass field with ``default`` and the :class:`Rule` ``r`` (or ``Rule(**kw)``) in its metadata."""
+    return dataclasses.field(default=default, metadata={RULE_KEY: r if r is not None else Rule(**kw)})
+
+
+def finite(default=dataclasses.MISSING, **kw) -> dataclasses.Field:
+    """Any finite number (an offset, a principal point, a phase)."""
+    return rule(default, **kw)
+
+
+def positive(default=dataclasses.MISSING, **kw) -> dataclasses.Field:
+    """> 0: lengths and scales a sensor divides by, signal levels, gains, exposure times, a light's power."""
+    return rule(default, lo=0.0, lo_open=True, **kw)
+
+
+def non_negative(default=dataclasses.MISSING, **kw) -> dataclasses.Field:
+    """>= 0: noise levels, spreads, penalties, tolerances, sizes and counts that may be 0 (off)."""
+    return rule(default, lo=0.0, **kw)
+
+
+def at_least(lo, default=dataclasses.MISSING, **kw) -> dataclasses.Field:
+    """>= ``lo``."""
+    return rule(default, lo=float(lo), **kw)
+
+
+def count(default=dataclasses.MISSING, **kw) -> dataclasses.Field:
+    """>= 1: something counted that must be there (image sizes, samples, disparities, frames)."""
+    return rule(default, lo=1.0, **kw)
+
+
+def in_range(lo, hi, default=dataclasses.MISSING, *, lo_open: bool = False, hi_open: bool = False,
+             **kw) -> dataclasses.Field:
+    """Between ``lo`` and ``hi``, each end closed unless ``lo_open`` / ``hi_open``."""
+    return rule(default, lo=float(lo), hi=float(hi), lo_open=lo_open, hi_open=hi_open, **kw)
+
+
+def unit_interval(default=dataclasses.MISSING, **kw) -> dataclasses.Field:
+    """A fraction, share or contrast: [0, 1]."""
+    return in_range(0, 1, default, **kw)
+
+
+def open_unit(default=dataclasses.MISSING, **kw) -> dataclasses.Field:
+    """(0, 1]: a share whose zero would stop what it scales."""
+    return in_range(0, 1, default, lo_open=True, **kw)
+
+
+def percent(default=dataclasses.MISSING, **kw) -> dataclasses.Field:
+    """A percentage: [0, 100]."""
+    return in_range(0, 100, default, what="a percentage", **kw)
+
+
+def fov(default=dataclasses.MISSING, **kw) -> dataclasses.Field:
+    """A field of view: (0, 180) deg."""
+    return in_range(0, 180, default, lo_open=True, hi_open=True, what="a field of view", unit="deg", **kw)
+
+
+def one_of(choices, default=dataclasses.MISSING, **kw) -> dataclasses.Field:
+    """One of a few numbers (a mode, a kernel size, a side)."""
+    return rule(default, choices=tuple(choices), **kw)
+
+
+def vector(size: int, default=dataclasses.MISSING, *, positive: bool = False, **kw) -> dataclasses.Field:
+    """A tuple of ``size`` finite numbers (each > 0 with ``positive``; ``ordered=True``: lower, upper)."""
+    if positive:
+        kw.update(lo=0.0, lo_open=True)
+    return rule(default, size=int(size), **kw)
+
+
+@functools.lru_cache(maxsize=None)
+def field_rules(cls: type) -> tuple:
+    """``((field, Rule or None), ...)`` of the dataclass ``cls``, in field order."""
+    return tuple((f, f.metadata.get(RULE_KEY)) for f in dataclasses.fields(cls))
+
+
+def rule_problems(cls: type, values: dict) -> list[str]:
+    """What is wrong with ``values`` (field name -> value; names that are no field of ``cls`` or are absent
+    are skipped) by the rules the fields of ``cls`` declare: one message per field that breaks its rule
+    (naming the field, the value and the rule), then, if there was none, one per broken order between two
+    fields (``below`` / ``at_most``). A numeric field without a declared rule is held to ``Rule()`` (a
+    finite number). The one parameter checker of the package."""
+    bad, order = [], []
+    for f, r in field_rules(cls):
         if f.name not in values:
             continue
-        n, v = f.name, values[f.name]
-        if isinstance(v, (tuple, list, np.ndarray)) and isinstance(f.default, tuple) and all(
-                isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, (bool, np.bool_))
-                for x in f.default):
-            if len(v) != len(f.default) or not all(
-                    isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, (bool, np.bool_))
-                    for x in v):
-                bad.append(f"{n}={v!r} (expected {len(f.default)} numbers, like the default {f.default!r})")
-            elif not all(math.isfinite(float(x)) for x in v):
-                bad.append(f"{n}={v!r} (must be finite)")
-            elif (n.endswith("_size_m") or n.endswith("_limits_us") or n == "output_size"
-                  or n == "census_window") and not all(float(x) > 0 for x in v):
-                bad.append(f"{n}={v!r} (must be positive)")
-            elif n.endswith("_limits_us") and not float(v[0]) <= float(v[1]):
-                bad.append(f"{n}={v!r} (the lower limit must not exceed the upper one)")
-            continue
-        if v is None or isinstance(v, (bool, np.bool_, str)) or not isinstance(v, (int, float, np.integer, np.floating)):
-            continue
-        x = float(v)
-        if math.isnan(x):
-            bad.append(f"{n} is NaN")
-            continue
-        if math.isinf(x) and not (isinstance(f.default, float) and math.isinf(f.default) and x == f.default):
-            bad.append(f"{n}={v} (must be finite)")
-            continue
-        if (n in _AT_LEAST_ONE or n.endswith("_spp")) and x < 1:
-            bad.append(f"{n}={v} (must be at least 1)")
-        elif n == "adc_bits" and x > _MAX_ADC_BITS:
-            bad.append(f"{n}={v} (at most {_MAX_ADC_BITS})")
-        elif "fov" in n and n.endswith("_deg") and not 0.0 < x < 180.0:
-            bad.append(f"{n}={v} (a field of view must lie between 0 and 180 deg)")
-        elif n in _POSITIVE and not x > 0:
-            bad.append(f"{n}={v} (must be positive)")
-        elif n in _OPEN_UNIT and not 0.0 < x <= 1.0:
-            bad.append(f"{n}={v} (must lie in (0, 1])")
-        elif n in _UNIT_INTERVAL and not 0.0 <= x <= 1.0:
-            bad.append(f"{n}={v} (must lie in [0, 1])")
-        elif n in _PERCENT and not 0.0 <= x <= 100.0:
-            bad.append(f"{n}={v} (a percentage: must lie in [0, 100])")
-        elif n == "led_half_power_deg" and not 0.0 < x < 90.0:
-            bad.append(f"{n}={v} (a beam's half-power angle: must lie in (0, 90) deg)")
-        elif n == "min_ncc" and not -1.0 <= x <= 1.0:
-            bad.append(f"{n}={v} (a correlation: must lie in [-1, 1])")
-        elif (n in _NON_NEGATIVE or n.endswith("_px") or "threshold" in n or n.endswith("_iters")
-              or n.endswith("_iterations") or n.endswith("_bits") or n == "min_range_m"
-              or n == "median_kernel") and x < 0:
-            bad.append(f"{n}={v} (must not be negative)")
-    for lo_n, hi_n, equal_ok in (("min_range_m", "max_range_m", False), ("exposure_min_ms", "exposure_max_ms", True),
-                                 ("search_min_m", "search_max_m", False), ("min_depth_m", "max_depth_m", False)):
+        r = r if r is not None else Rule()
+        why = r.problem(f.name, values[f.name], f.default)
+        if why:
+            bad.append(why)
+        for other, equal_ok in ((r.below, False), (r.at_most, True)):
+            if other is not None:
+                order.append((f.name, other, equal_ok))
+    if bad:
+        return bad
+    for lo_n, hi_n, equal_ok in order:
         lo, hi = values.get(lo_n), values.get(hi_n)
-        if lo is None or hi is None or bad:
+        if lo is None or hi is None or not (_is_number(lo) and _is_number(hi)):
             continue
         if not (float(lo) <= float(hi) if equal_ok else float(lo) < float(hi)):
             bad.append(f"{lo_n}={lo} must be {'at most' if equal_ok else 'below'} {hi_n}={hi}")
+    return bad
+
+
+def check_rules(obj, owner: str | None = None) -> None:
+    """Raise ValueError if the dataclass instance ``obj`` breaks the rules its fields declare (for a
+    parameter dataclass's ``__post_init__``); the message starts with ``owner`` (default: the class name)."""
+    cls = type(obj)
+    bad = rule_problems(cls, {f.name: getattr(obj, f.name) for f in dataclasses.fields(cls)})
+    if bad:
+        raise ValueError(f"{owner or cls.__name__}: parameter value(s) out of range: {'; '.join(bad)}")
+
+
+def _check_param_ranges(sensor: str, Params, values: dict) -> None:
+    """Refuse resolved parameter values (defaults, the preset, the user's overrides) that break the rules
+    the fields of ``Params`` declare (:func:`rule_problems`), before anything is rendered. A sensor's own
+    ``__post_init__`` and :meth:`Sensor.check_params` check what needs more than one field's rule."""
+    bad = rule_problems(Params, values)
     if bad:
         raise ValueError(f"sensor {sensor!r}: parameter value(s) out of range: {'; '.join(bad)}")
 
@@ -269,9 +410,6 @@ class Sensor:
             over from the previous frame of the same stream and updated in place; None: a fresh device,
             as for a single shot. Use :meth:`capture_stream` for a sequence.
         """
-        from ..render import render
-        from ..geometry import rigid_transform_problem
-        from ..scene.scene import Scene
         seed = check_seed(seed)
         if not isinstance(scene, Scene):
             raise TypeError(f"scene must be a Scene (e.g. ss.load_scene(name)), got {type(scene).__name__}")
@@ -282,7 +420,6 @@ class Sensor:
         if why:
             raise ValueError(f"pose (T_world_cam) is not a rigid camera pose: {why}")
         if pose is not None:
-            from ..scene.loading import object_containing
             hit = object_containing(scene, T[:3, 3])
             if hit is not None:
                 raise ValueError(f"pose (T_world_cam): the camera at {T[:3, 3].round(4).tolist()} is inside "

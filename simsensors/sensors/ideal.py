@@ -14,25 +14,25 @@ import numpy as np
 from ..frame import Frame, Invalid, Truth
 from ..render.request import Imager, RenderRequest, raw
 from ..scene.camera import Intrinsics
-from .base import Sensor
+from .base import Sensor, check_rules, count, finite, fov, non_negative, positive
 
 __all__ = ["IdealSensor"]
 
 
 @dataclass(frozen=True)
 class IdealParams:
-    width: int = 640
-    height: int = 480
-    fov_x_deg: float = 60.0           # arbitrary default; set any FOV or explicit intrinsics
-    fov_y_deg: float | None = None    # None: square pixels
-    fx: float | None = None
-    fy: float | None = None
-    cx: float | None = None
-    cy: float | None = None
-    min_range_m: float = 0.0
-    max_range_m: float = float("inf")
+    width: int = count(640)
+    height: int = count(480)
+    fov_x_deg: float = fov(60.0)      # arbitrary default; set any FOV or explicit intrinsics
+    fov_y_deg: float | None = fov(None)   # None: square pixels
+    fx: float | None = positive(None)
+    fy: float | None = positive(None)
+    cx: float | None = finite(None)
+    cy: float | None = finite(None)
+    min_range_m: float = non_negative(0.0, below="max_range_m")
+    max_range_m: float = positive(float("inf"), inf_ok=True)   # inf: no far limit
     rgb: bool = False                  # also render a colour image (path tracer, scene lights)
-    rgb_spp: int = 16
+    rgb_spp: int = count(16)
     # the colour image through the renderer's Monte Carlo denoiser (simsensors.render.denoise), as the D415's
     # and the OAK-D-Lite's colour images are, so a colour ROI of the ideal sensor is cut from the same kind of
     # image as the cameras' (the ROI procedure's own share); False: the raw path trace (16 spp in the study
@@ -40,11 +40,10 @@ class IdealParams:
     rgb_denoise: bool = True
 
     def __post_init__(self):
+        check_rules(self)
         explicit = [self.fx, self.fy, self.cx, self.cy]
         if any(v is not None for v in explicit) and any(v is None for v in explicit):
             raise ValueError("give all of fx, fy, cx, cy or none of them")
-        if self.min_range_m < 0 or self.max_range_m <= self.min_range_m:
-            raise ValueError(f"need 0 <= min_range_m < max_range_m, got {self.min_range_m}, {self.max_range_m}")
 
 
 class IdealSensor(Sensor):

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from .base import check_rules, in_range, non_negative, positive
+
 __all__ = ["ImagerModel", "auto_exposure_us", "laser_speckle", "expose", "to_8bit"]
 
 
@@ -28,12 +30,15 @@ class ImagerModel:
     psf_sigma_px : Gaussian sigma of the lens blur applied to the radiance (px)
     """
 
-    responsivity_e: float
-    full_well_e: float
-    read_noise_e: float
-    adc_bits: int
-    unity_gain: float = 1.0
-    psf_sigma_px: float = 0.0
+    responsivity_e: float = positive()
+    full_well_e: float = positive()
+    read_noise_e: float = non_negative()
+    adc_bits: int = in_range(1, 16)
+    unity_gain: float = positive(1.0)
+    psf_sigma_px: float = non_negative(0.0)
+
+    def __post_init__(self):
+        check_rules(self)
 
 
 def auto_exposure_us(radiance: np.ndarray, model: ImagerModel, gain: float, setpoint: float,

@@ -52,13 +52,16 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
+from scipy import ndimage
 
 from ..depth_scores import depth_metrics
 from ..frame import Frame, Truth
 from ..render.request import Imager, RenderRequest
 from ..scene.camera import Intrinsics
-from .base import Sensor, seed_sequence
+from .base import (Sensor, check_rules, count, finite, non_negative, positive, seed_sequence, unit_interval,
+                   vector)
 
 __all__ = ["Monocular", "MonocularParams", "CALIBRATION", "nyu_like_metrics", "load_tiny_model",
            "save_tiny_model", "TinyModel", "OnnxModel", "load_model"]
@@ -81,36 +84,33 @@ CALIBRATION = {
 
 @dataclass(frozen=True)
 class MonocularParams:
-    width: int = 640                     # Pepper's colour grid the paper evaluates on (REFERENCE.md 2)
-    height: int = 480
-    fx: float = 525.0                    # Pepper paper sec. V (same intrinsics as the depth registration)
-    fy: float = 525.0
-    cx: float = 319.5
-    cy: float = 239.5
-    rgb_spp: int = 8                     # colour render samples per pixel (path tracer; only texture copy uses it)
-    output_size: tuple = (160, 120)      # network output grid (W, H); see CALIBRATION
-    trail_length_px: float = 14.0        # decay length of the trailing artefact at 640 px (estimate)
-    trail_strength: float = 0.5          # share of the foreground depth at the edge (estimate)
-    edge_rel: float = 0.08               # relative depth step that counts as an occluding edge (estimate)
-    lowfreq_sigma: float = 0.022         # relative std of the smooth error field (CALIBRATION)
-    lowfreq_corr_px: float = 48.0        # its correlation length at 640 px (estimate: a few network output cells)
-    texture_gain: float = 0.01           # relative depth change per unit high-pass contrast (estimate)
-    scale_compression: float = 0.52      # gamma (CALIBRATION)
-    scale_prior_depth_m: float = 2.1     # D_prior (CALIBRATION)
-    log_scale_mean: float = 0.0          # mu: systematic log-scale error (0: none beyond the compression)
-    log_scale_sigma: float = 0.07        # sigma (CALIBRATION)
-    offset_sigma_m: float = 0.03         # per-image additive offset (estimate)
-    min_depth_m: float = 0.3             # clip to the training range (NYU v2 / Laina et al. 2016: up to 10 m)
-    max_depth_m: float = 10.0
+    width: int = count(640)              # Pepper's colour grid the paper evaluates on (REFERENCE.md 2)
+    height: int = count(480)
+    fx: float = positive(525.0)          # Pepper paper sec. V (same intrinsics as the depth registration)
+    fy: float = positive(525.0)
+    cx: float = finite(319.5)
+    cy: float = finite(239.5)
+    rgb_spp: int = count(8)              # colour render samples per pixel (path tracer; only texture copy uses it)
+    output_size: tuple = vector(2, (160, 120), lo=2)  # network output grid (W, H); see CALIBRATION
+    trail_length_px: float = non_negative(14.0)  # decay length of the trailing artefact at 640 px (estimate)
+    trail_strength: float = unit_interval(0.5)  # share of the foreground depth at the edge (estimate)
+    edge_rel: float = non_negative(0.08)  # relative depth step that counts as an occluding edge (estimate)
+    lowfreq_sigma: float = non_negative(0.022)  # relative std of the smooth error field (CALIBRATION)
+    # its correlation length at 640 px (estimate: a few network output cells)
+    lowfreq_corr_px: float = non_negative(48.0)
+    texture_gain: float = non_negative(0.01)  # relative depth change per unit high-pass contrast (estimate)
+    scale_compression: float = finite(0.52)  # gamma (CALIBRATION)
+    scale_prior_depth_m: float = positive(2.1)  # D_prior (CALIBRATION)
+    log_scale_mean: float = finite(0.0)  # mu: systematic log-scale error (0: none beyond the compression)
+    log_scale_sigma: float = non_negative(0.07)  # sigma (CALIBRATION)
+    offset_sigma_m: float = non_negative(0.03)  # per-image additive offset (estimate)
+    # clip to the training range (NYU v2 / Laina et al. 2016: up to 10 m)
+    min_depth_m: float = positive(0.3, below="max_depth_m")
+    max_depth_m: float = positive(10.0)
     model_path: str | None = None        # optional real model (.npz tiny CNN, .onnx with onnxruntime)
 
     def __post_init__(self):
-        if self.min_depth_m <= 0 or self.max_depth_m <= self.min_depth_m:
-            raise ValueError("need 0 < min_depth_m < max_depth_m")
-        if len(self.output_size) != 2 or min(self.output_size) < 2:
-            raise ValueError(f"output_size must be (W, H) >= 2, got {self.output_size!r}")
-        if self.log_scale_sigma < 0 or self.offset_sigma_m < 0 or self.lowfreq_sigma < 0:
-            raise ValueError("spreads must be >= 0")
+        check_rules(self)
         if self.model_path is not None and Path(self.model_path).suffix.lower() not in (".npz", ".onnx"):
             raise ValueError(f"model_path must end in .npz or .onnx, got {self.model_path!r}")
 
@@ -173,7 +173,6 @@ class Monocular(Sensor):
         depth : (H, W) float32, metres, dense
         info : dict with the drawn ``scale`` and ``offset_m`` and the image median depth
         """
-        import cv2
         p = self.params
         d = np.asarray(depth_m, np.float64)
         H, W = d.shape
@@ -214,7 +213,6 @@ def _trail(d: np.ndarray, edge_rel: float, length_px: float, strength: float) ->
     """Pull background pixels near an occluding edge towards the foreground depth (exponential decay)."""
     if strength <= 0 or length_px <= 0:
         return d
-    from scipy import ndimage
     # foreground edge pixels: nearer than a 4-neighbour by more than edge_rel
     fg = np.zeros(d.shape, bool)
     for axis in (0, 1):
@@ -233,7 +231,6 @@ def _trail(d: np.ndarray, edge_rel: float, length_px: float, strength: float) ->
 
 def _smooth_field(H: int, W: int, corr_px: float, rng: np.random.Generator) -> np.ndarray:
     """Unit-variance Gaussian random field with Gaussian correlation of length ``corr_px``."""
-    import cv2
     # draw on a coarse grid and interpolate: cheap and smooth
     step = max(1.0, corr_px / 4.0)
     h, w = int(math.ceil(H / step)) + 8, int(math.ceil(W / step)) + 8
@@ -285,7 +282,6 @@ class TinyModel:
         return x
 
     def predict(self, rgb01: np.ndarray) -> np.ndarray:
-        import cv2
         H, W = rgb01.shape[:2]
         x = cv2.resize(np.asarray(rgb01, np.float32), self.input_size, interpolation=cv2.INTER_AREA)
         x = ((x - self.mean) / self.std).transpose(2, 0, 1)
@@ -345,7 +341,7 @@ class OnnxModel:
 
     def __init__(self, path):
         try:
-            import onnxruntime as ort
+            import onnxruntime as ort  # deferred: optional (pip install onnxruntime), only for .onnx models
         except ImportError as e:  # pragma: no cover - depends on the environment
             raise ImportError("ONNX monocular models need onnxruntime: pip install onnxruntime") from e
         self.session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
@@ -356,7 +352,6 @@ class OnnxModel:
                          int(shape[3]) if isinstance(shape[3], int) else None)
 
     def predict(self, rgb01: np.ndarray) -> np.ndarray:
-        import cv2
         H, W = rgb01.shape[:2]
         h, w = self.input_hw
         x = np.asarray(rgb01, np.float32)

@@ -82,13 +82,13 @@ Constants and their sources
   numerators P1 250 / P2 500 as scalars). The stop-1 conversion above ("beta 2 -> 2 x Hamming") misreads
   the shift: in Hamming units the constant-penalty equivalent is P1 500 / P2 1000. Estimates kept: 4 paths,
   parabola sub-pixel on the aggregated cost, confidence = ZNCC of the matched windows (DepthAI does not
-  document its confidence formula). Measured (scripts/oak_units.py, 6 cuboid shots x 2 presets, 8 spp):
+  document its confidence formula). Measured (oak_units in docs/probes.md, 6 cuboid shots x 2 presets, 8 spp):
   the adaptive penalties keep the cuboid top (pocket points in 10 of 12 shots, shared engine 5 of 12) but then measure
   the 10 mm pocket at 7-10 mm in 8 of 12 (shared: 9-19 mm in 5 of 12): the device link makes the pocket *more* separable, so it is
   opt-in until the cuboid scene (pocket depth unknown in the source, REFERENCE 1.3) is settled.
 * Sub-pixel (``subpixel``, default off as in DepthAI; ``subpixel_fractional_bits`` 3 when on): with sub-pixel
   off the matcher's winner is output as an integer and the filters work in whole levels. Measured
-  (scripts/oak_units.py, high density, seed 0, 8 spp; on -> off): board 0 deg at 2 m E_f 7.1 -> 0.0 mm (one
+  (oak_units in docs/probes.md, high density, seed 0, 8 spp; on -> off): board 0 deg at 2 m E_f 7.1 -> 0.0 mm (one
   level), at 3 m 29.8 -> 22.7 mm (92 % of the ROI on one level, 8 % on the next); wall 0 deg at 1-3 m
   E_f 0.0-0.4 -> 0.0 mm (wall E_d -27 mm at 2 m, +51 mm at 3 m both ways: the rounding of 16.22 / 10.81 px
   to 16 / 11); high accuracy alike (board 3 m E_f 31.1 -> 26.8 mm); on the black cuboids (10 x 10,
@@ -100,7 +100,7 @@ Constants and their sources
   locked to integers (a textured pair shifted by 12.25 / 12.4 px reads 12.03 / 12.10 px raw), so the
   wall already read one level with 3 bits.
 
-Render noise (measured, scripts/oak_view_noise.py, scripts/render_noise_check.py)
+Render noise (measured: oak_view_noise, render_noise_check in docs/probes.md)
 ---------------------------------------------------------------------------------
 The passive pair is lit by the room lights only, and a path tracer at a study's few samples per pixel leaves
 Monte Carlo noise of light sampling far above the device's own image noise (stop-1 renderer: left vs the
@@ -113,7 +113,7 @@ rendered with ``denoise`` (albedo demodulation and an edge-aware shading filter,
 noise about 2-3 % of the mean at 8 spp (was 37-50 %), so the sensor's shot and read noise and the scene's
 texture decide the matching, as on the device. Stop 5: a multi-jittered sampler (one jittered sample per
 stratum, so the sub-pixel texture and the light's area are integrated with less variance) at 4 spp leaves
-less noise than the independent sampler at 8 spp in about half the render time (``scripts/oak_sampler_noise.py``,
+less noise than the independent sampler at 8 spp in about half the render time (``tools/oak_sampler_noise.py``,
 left image against a 128 spp render, central half of the artefact):
 
 =============================  ==================  ===================  ==================
@@ -140,7 +140,8 @@ import numpy as np
 
 from ..frame import Invalid
 from . import postprocess as pp
-from .base import Sensor
+from .base import (Sensor, at_least, check_rules, count, finite, fov, in_range, non_negative, one_of, open_unit,
+                   percent, positive, unit_interval, vector)
 from .imager import ImagerModel
 from .stereo import MatcherParams, StereoSensor, disparity_to_depth
 from .stereo_core import MatchResult, _lr_consistent, _zncc, census_transform, match, sgm_disparities
@@ -151,113 +152,105 @@ __all__ = ["OakDLite", "OakDLiteParams", "PRESETS", "oak_match", "census_mean", 
 @dataclass(frozen=True)
 class OakDLiteParams:
     # -- geometry (Luxonis OAK-D-Lite docs) --
-    width: int = 640
-    height: int = 480
-    fov_x_deg: float = 73.0
-    baseline_m: float = 0.075
+    width: int = count(640)
+    height: int = count(480)
+    fov_x_deg: float = fov(73.0)
+    baseline_m: float = positive(0.075)
     # -- rendering --
     band: str = "visible"                        # see module docstring: room light is visible light
     # direct integrator with the renderer's Monte Carlo denoiser and a multi-jittered sampler at 4 spp
     # (module docstring "Render noise": render noise 1.4 / 3.8 / 2.1 % of the mean on the board at 1 / 3 m
     # and the wall at 1 m, against 2.0 / 6.0 / 3.8 % for the independent sampler at 8 spp, in 0.57 x the
-    # render time; scripts/oak_sampler_noise.py)
-    spp: int = 4
+    # render time; tools/oak_sampler_noise.py)
+    spp: int = count(4)
     integrator: str = "direct"
     denoise: bool = True
     sampler: str = "multijitter"
     # -- imagers (OmniVision OV7251, 3 um pixels; values are estimates) --
-    responsivity_e: float = 2.0                  # estimate: e-/(W m^-2 sr^-1 us): f/2.2, 3 um pixel, QE ~0.4 visible
-    full_well_e: float = 10000.0                 # estimate for a 3 um pixel
-    read_noise_e: float = 6.0                    # estimate
-    adc_bits: int = 10                           # OV7251 10-bit raw
-    psf_sigma_px: float = 0.6                    # estimate: lens blur
-    exposure_us: float = 20000.0                 # used when auto_exposure is off (estimate)
-    gain: float = 1.0                            # unity analogue gain (auto exposure adjusts the exposure time)
+    responsivity_e: float = positive(2.0)        # estimate: e-/(W m^-2 sr^-1 us): f/2.2, 3 um pixel, QE ~0.4 visible
+    full_well_e: float = positive(10000.0)       # estimate for a 3 um pixel
+    read_noise_e: float = non_negative(6.0)      # estimate
+    adc_bits: int = in_range(1, 16, 10)          # OV7251 10-bit raw
+    psf_sigma_px: float = non_negative(0.6)      # estimate: lens blur
+    exposure_us: float = positive(20000.0)       # used when auto_exposure is off (estimate)
+    gain: float = positive(1.0)                  # unity analogue gain (auto exposure adjusts the exposure time)
     auto_exposure: bool = True                   # DepthAI mono cameras run auto exposure by default
-    ae_setpoint: float = 0.35                    # estimate: mean at about a third of full scale
-    exposure_limits_us: tuple = (20.0, 33000.0)  # estimate: up to one frame time at 30 fps
+    ae_setpoint: float = open_unit(0.35)         # estimate: mean at about a third of full scale
+    # estimate: up to one frame time at 30 fps
+    exposure_limits_us: tuple = vector(2, (20.0, 33000.0), positive=True, ordered=True)
     # -- matcher --
     # "shared": stereo.match (census, centre-pixel bits, Hamming cost, constant P1/P2);
     # "depthai": oak_match (mean-mode census, cost CTC/2, intensity-adaptive penalties; see oak_match)
     engine: str = "shared"
     matcher_cost: str = "census"                 # DepthAI: census transform + Hamming cost + SGM (our census SGM)
-    census_window: tuple = (7, 9)                # DepthAI census kernel sizes 5x5 / 7x7 / 7x9 (7x9: estimate of AUTO)
-    num_disparities: int = 96                    # DepthAI: 96 levels without extended disparity
-    block_size: int = 1                          # DepthAI matches per pixel (census cost, no block sum)
+    # DepthAI census kernel sizes 5x5 / 7x7 / 7x9 (7x9: estimate of AUTO)
+    census_window: tuple = vector(2, (7, 9), positive=True)
+    num_disparities: int = at_least(16, 96)      # DepthAI: 96 levels without extended disparity
+    block_size: int = count(1)                   # DepthAI matches per pixel (census cost, no block sum)
     # shared engine, Hamming units. Stop-1 value from a misread of depthai-core's cost equation (the cost is
     # CTC/2, so P1 250 / P2 500 would be 500 / 1000 here; see the module docstring); kept: not re-validated
-    p1: float = 125.0
-    p2: float = 250.0
+    p1: float = non_negative(125.0)
+    p2: float = non_negative(250.0)
     # depthai engine: penalty numerators in device cost units (depthai-core CostAggregation P1 250, P2 500)
-    penalty_p1: float = 250.0
-    penalty_p2: float = 500.0
-    uniqueness_ratio: float = 0.0                # DepthAI has no second-peak test (it thresholds confidence)
+    penalty_p1: float = non_negative(250.0)
+    penalty_p2: float = non_negative(500.0)
+    uniqueness_ratio: float = percent(0.0)       # DepthAI has no second-peak test (it thresholds confidence)
     # LR check, its threshold and the confidence threshold: both presets set all three
     # (depthai-core src/pipeline/node/StereoDepth.cpp, StereoDepth::setDefaultProfilePreset; the node's
     # default preset is HIGH_DENSITY: include/depthai/pipeline/node/StereoDepth.hpp, presetMode)
     lr_check: bool = True                        # HIGH_ACCURACY and HIGH_DENSITY: setLeftRightCheck(true)
-    lr_max_diff_px: float = 10.0                 # HIGH_DENSITY: setLeftRightCheckThreshold(10) (integer disparity px)
-    texture_threshold: float = 0.0               # DepthAI has no texture gate (confidence covers it)
-    confidence_threshold_255: float = 245.0      # HIGH_DENSITY: setConfidenceThreshold(245)
+    lr_max_diff_px: float = non_negative(10.0)   # HIGH_DENSITY: setLeftRightCheckThreshold(10) (integer disparity px)
+    texture_threshold: float = non_negative(0.0)  # DepthAI has no texture gate (confidence covers it)
+    confidence_threshold_255: float = in_range(0, 255, 245.0)  # HIGH_DENSITY: setConfidenceThreshold(245)
     # sub-pixel: depthai-shared include/depthai-shared/datatype/RawStereoDepthConfig.hpp,
     # AlgorithmControl.enableSubpixel = false and subpixelFractionalBits = 3 (valid 3, 4, 5); neither
     # preset touches them, so the presets give integer disparities (see the module docstring)
     subpixel: bool = False                       # StereoDepth::setSubpixel / AlgorithmControl.enableSubpixel
-    subpixel_fractional_bits: int = 3            # AlgorithmControl.subpixelFractionalBits, used when subpixel
-    subpixel_refine_iters: int = 0               # DepthAI: software interpolation on the engine's cost volume (no image refinement)
-    speckle_window_px: int = 0                   # DepthAI speckle filter disabled by default (PostProcessing.speckleFilter)
-    speckle_range_px: float = 1.0                # unused while the speckle window is 0
+    # AlgorithmControl.subpixelFractionalBits, used when subpixel
+    subpixel_fractional_bits: int = one_of((3, 4, 5), 3, what="DepthAI subpixelFractionalBits")
+    subpixel_refine_iters: int = non_negative(0)  # DepthAI: software interpolation on the engine's cost volume (no image refinement)
+    speckle_window_px: int = non_negative(0)     # DepthAI speckle filter disabled by default (PostProcessing.speckleFilter)
+    speckle_range_px: float = non_negative(1.0)  # unused while the speckle window is 0
     # RawStereoDepthConfig.PostProcessing.median = MedianFilter::KERNEL_5x5 (options 0/3/5/7); applied on
     # the disparity with invalid pixels as 0, and skipped with 4 or 5 fractional bits ("Median filter
     # postprocessing is supported only for 3 fractional bits", same header; depthai-python
     # docs/source/components/nodes/stereo_depth.rst, Limitations)
-    median_kernel: int = 5
+    median_kernel: int = one_of((0, 1, 3, 5, 7), 5, what="DepthAI MedianFilter")
     # -- post-processing (DepthAI StereoDepthConfig.PostProcessing; thesis: temporal + spatial on) --
     spatial_filter: bool = True
-    spatial_alpha: float = 0.5
-    spatial_delta_px: float = 3.0                # DepthAI delta 0 = auto: 3 disparity levels
-    spatial_iterations: int = 1
-    spatial_hole_fill_radius: int = 2
+    spatial_alpha: float = unit_interval(0.5)
+    spatial_delta_px: float = non_negative(3.0)  # DepthAI delta 0 = auto: 3 disparity levels
+    spatial_iterations: int = non_negative(1)
+    spatial_hole_fill_radius: int = finite(2)
     temporal_filter: bool = True
-    temporal_alpha: float = 0.4
-    temporal_delta_px: float = 3.0
-    temporal_persistence: int = 3                # VALID_2_IN_LAST_4
-    temporal_frames: int = 1
+    temporal_alpha: float = unit_interval(0.4)
+    temporal_delta_px: float = non_negative(3.0)
+    temporal_persistence: int = non_negative(3)  # VALID_2_IN_LAST_4
+    temporal_frames: int = count(1)
     # columns invalidated at the reference image's edge (depthai-shared RawStereoDepthConfig
     # AlgorithmControl.numInvalidateEdgePixels, default 0: "for left alignment from the left edge"). With 0,
     # as on the device, the band where the true match lies outside the other image keeps the matcher's
     # wrong, mostly far winners (Luxonis in luxonis/depthai issue 853: crop that band); set it to the
     # disparity search (95) to drop them
-    invalidate_edge_px: int = 0
+    invalidate_edge_px: int = non_negative(0, below="width")
     # -- range --
-    min_range_m: float = 0.0
-    max_range_m: float = 19.1                    # thesis table 2.1: ideal range 0.20-19.1 m
+    min_range_m: float = non_negative(0.0, below="max_range_m")
+    max_range_m: float = positive(19.1)          # thesis table 2.1: ideal range 0.20-19.1 m
     # -- optional registration to the RGB camera --
     align_to_rgb: bool = False
-    rgb_width: int = 640
-    rgb_height: int = 480
-    rgb_fov_x_deg: float = 69.0                  # Luxonis docs: IMX214 colour camera HFOV ~69 deg
-    rgb_offset_m: tuple = (0.0375, 0.0, 0.0)     # Luxonis docs: colour camera centred between the mono pair
-    rgb_spp: int = 8                             # render setting (not a device figure): samples of the colour image, which
+    rgb_width: int = count(640)
+    rgb_height: int = count(480)
+    rgb_fov_x_deg: float = fov(69.0)             # Luxonis docs: IMX214 colour camera HFOV ~69 deg
+    rgb_offset_m: tuple = vector(3, (0.0375, 0.0, 0.0))  # Luxonis docs: colour camera centred between the mono pair
+    rgb_spp: int = count(8)                      # render setting (not a device figure): samples of the colour image, which
     # align_to_rgb renders as frame.images["rgb"] (denoised direct light) for colour segmentation
 
     def __post_init__(self):
-        if not 0 <= self.confidence_threshold_255 <= 255:
-            raise ValueError(f"confidence_threshold_255 must be in 0..255, got {self.confidence_threshold_255}")
+        check_rules(self)
         if self.engine not in ("shared", "depthai"):
             raise ValueError(f"engine must be 'shared' or 'depthai', got {self.engine!r}")
-        if self.temporal_frames < 1:
-            raise ValueError(f"temporal_frames must be >= 1, got {self.temporal_frames}")
-        if int(self.rgb_spp) < 1:
-            raise ValueError(f"rgb_spp must be >= 1, got {self.rgb_spp}")
-        if self.subpixel_fractional_bits not in (3, 4, 5):
-            raise ValueError(f"subpixel_fractional_bits must be 3, 4 or 5 (DepthAI), got {self.subpixel_fractional_bits}")
-        if self.median_kernel not in (0, 1, 3, 5, 7):
-            raise ValueError(f"median_kernel must be 0, 3, 5 or 7 (DepthAI MedianFilter), got {self.median_kernel}")
         if isinstance(self.invalidate_edge_px, bool) or not isinstance(self.invalidate_edge_px, (int, np.integer)):
             raise ValueError(f"invalidate_edge_px must be an integer number of columns, got {self.invalidate_edge_px!r}")
-        if not 0 <= self.invalidate_edge_px < self.width:
-            raise ValueError(f"invalidate_edge_px must be in 0..width-1 ({self.width - 1}), got {self.invalidate_edge_px}")
 
     @property
     def subpixel_bits(self) -> int:

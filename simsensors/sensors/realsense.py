@@ -17,7 +17,7 @@ Physical chain and which observed effect comes from which link
   profile, :mod:`simsensors.render.subsurface`; half the power within 0.39 mm, 90 % within 1.6 mm), so
   on the board and the wooden spheres the dots carry a halo and lose contrast, most where a pixel is small
   on the surface (near). Measured on the study board at 0 deg, high accuracy, seed 0, central half
-  (``scripts/d415_subsurface_probe.py``, stop 7 coefficients, mu_s' 5.5 /mm): depth sd 0.40 -> 0.48 mm
+  (``d415_subsurface_probe`` in docs/probes.md, mu_s' 5.5 /mm): depth sd 0.40 -> 0.48 mm
   at 0.5 m, 1.06 -> 1.15 mm at 1 m (stop 6, mu_s' 2 /mm: 0.70 and 1.49 mm). Concrete and paint are left opaque: in the full study the D415's E_f on the wall is 0.71 of
   that on the board at mu_s' 5.5 /mm (stop 7; 0.60 at mu_s' 2 /mm, 0.75 with wood opaque, 0.57 with the
   stop-5 coefficients), REFERENCE 4.2 item 4 (needs <= 0.67).
@@ -27,7 +27,7 @@ Physical chain and which observed effect comes from which link
   (:func:`~simsensors.sensors.stereo.laser_speckle`, grain about the PSF, contrast ``speckle_contrast``),
   fixed over the frames of a static scene. Image noise and speckle become disparity noise, hence depth noise growing with z^2 and more flat-form distortion
   with distance. The speckle contrast (0.15) is calibrated so that the converged render meets Intel's
-  subpixel RMS of about 0.08 px (scripts/d415_subpixel_rms.py; 0.039 px without speckle).
+  subpixel RMS of about 0.08 px (tools/d415_subpixel_rms.py; 0.039 px without speckle).
 * **Rendering the pair.** A real pixel integrates the dot light over its area; the renderer estimates that
   integral from 4 samples per pixel (multi-jittered), and whatever it misses is image noise independent
   between the two imagers. Two terms were far above the device's own noise until stop 3: the light
@@ -57,7 +57,7 @@ Physical chain and which observed effect comes from which link
   object fed every frame, as a pyrealsense2 pipeline does), also while the camera moves: on the pedal
   scan (0.83 deg and 7 mm between frames) it blends each frame with the last output wherever the
   disparity moved by less than its delta, so consecutive clouds share part of their noise and the
-  frame-to-frame ICP drifts less (``scripts/metrology_pedal_cache.py``, high accuracy, seed 0: end drift
+  frame-to-frame ICP drifts less (``metrology_pedal_cache`` in docs/probes.md, high accuracy, seed 0: end drift
   4.55 -> 3.27 deg, E_m 3.81 -> 3.22 mm). A single ``capture`` is a fresh device (``temporal_frames``
   frames of a static scene, 1 by default: pass-through).
   Sub-pixel: OpenCV's parabola on its aggregated cost locks disparities to integers (up to 0.3 px: a
@@ -66,7 +66,7 @@ Physical chain and which observed effect comes from which link
   E_r/E_s); the fraction is re-fitted on the block's SSD at half-pixel samples
   (``subpixel_ssd_step``), reported in 1/32 px like the D4 (Intel's subpixel-linearity white paper:
   the D4's linearity between integer disparities is tuned in firmware).
-* **Sphere caps** (scripts/d415_sphere_diag.py, iron and wood spheres at 0.5 and 0.8 m): the error
+* **Sphere caps** (``d415_sphere_diag`` in docs/probes.md, iron and wood spheres at 0.5 and 0.8 m): the error
   splits into (1) a ring at the limb that reads the background (the window straddles the sphere and
   the brighter holder: edge fattening), removed by the RANSAC band; (2) the cap: the spatial filter's
   one-sided average at the cap's edge pulls the outer ring nearer and its centre slightly farther
@@ -82,7 +82,7 @@ Physical chain and which observed effect comes from which link
   spread over the pixels that share its window) at random, mostly far, disparities. The speckle
   filter sized in block areas removes them, and a winner at the last searched disparity (no cost
   neighbour beyond it, no verified minimum) is rejected, so the too-close part comes out invalid and
-  the valid rest accurate (scripts/d415_speckle_scale.py, tests/test_realsense.py). Hole filling
+  the valid rest accurate (tools/d415_speckle_scale.py, tests/test_realsense.py). Hole filling
   (device default "farthest from around", on in the thesis) then floods that hole from its neighbours,
   including the far background above the board, so the filled part reads far: it is marked in
   ``frame.images["hole_filled"]`` (filled, not measured).
@@ -119,7 +119,8 @@ import numpy as np
 
 from ..render.request import ProjectorEmitter
 from . import postprocess as pp
-from .base import Sensor, seed_sequence
+from .base import (Sensor, at_least, check_rules, count, fov, in_range, non_negative, one_of, open_unit, percent,
+                   positive, seed_sequence, unit_interval, vector)
 from .stereo import (ImagerModel, MatcherParams, StereoSensor, depth_to_disparity, disparity_to_depth, dot_pattern,
                      laser_speckle, offset_pose)
 
@@ -129,17 +130,17 @@ __all__ = ["D415", "D415Params", "PRESETS"]
 @dataclass(frozen=True)
 class D415Params:
     # -- geometry (Intel D400 datasheet) --
-    width: int = 1280
-    height: int = 720
-    fov_x_deg: float = 65.0
-    baseline_m: float = 0.055
+    width: int = count(1280)
+    height: int = count(720)
+    fov_x_deg: float = fov(65.0)
+    baseline_m: float = positive(0.055)
     # -- projector --
     projector: bool = True                       # laser on (librealsense default laser_state 1)
-    projector_offset_m: tuple = (0.0275, 0.0, 0.0)   # estimate: between the imagers (Intel projector white paper fig. 1)
-    projector_fov_x_deg: float = 67.0            # datasheet: projector FOV 67 x 41 deg
-    projector_fov_y_deg: float = 41.0
-    projector_power_w: float = 0.3               # estimate: optical power of the dot field (D4xx class-1 VCSEL projectors, a few 100 mW)
-    dot_pitch_deg: float = 0.3                   # estimate: one dot per 0.3 deg cell, ~3.0e4 dots over 67 x 41 deg (denser than the D435, whose ~5000 dots the Intel white paper gives); not calibrated
+    projector_offset_m: tuple = vector(3, (0.0275, 0.0, 0.0))  # estimate: between the imagers (Intel projector white paper fig. 1)
+    projector_fov_x_deg: float = fov(67.0)       # datasheet: projector FOV 67 x 41 deg
+    projector_fov_y_deg: float = fov(41.0)
+    projector_power_w: float = non_negative(0.3)  # estimate: optical power of the dot field (D4xx class-1 VCSEL projectors, a few 100 mW)
+    dot_pitch_deg: float = positive(0.3)         # estimate: one dot per 0.3 deg cell, ~3.0e4 dots over 67 x 41 deg (denser than the D435, whose ~5000 dots the Intel white paper gives); not calibrated
     # Tried at stop 8 and reverted: 0.57 deg, the effective pitch of the public D415 pattern imitation
     # HJS-HJS/ir-patterned-depth-image-generator (two 12.6 px lattices at fx 894 px), with the speckle
     # recalibrated to 0.08 px (contrast 0.077). With about one dot per 9 x 9 window this matcher loses the
@@ -151,56 +152,57 @@ class D415Params:
     # the pattern bitmap: dots as Gaussian spots (a projector's far-field beamlet is a smooth spot) at
     # sub-pixel positions. Until stop 3 a dot was one 0.1 deg bitmap pixel (position snapped to that grid)
     # under bilinear lookup, a tent with kinks whose pixel coverage 4 samples estimate poorly: subpixel RMS
-    # at 4 spp 0.104 px against 0.060 px with these spots, same dot size (scripts/d415_subpixel_rms.py)
-    pattern_px_per_deg: float = 40.0             # bitmap resolution: 0.025 deg texels, about 0.5 image px at 1280
-    dot_fwhm_deg: float = 0.1                    # estimate: spot FWHM about 2 image px at 1280 (the size the tent had); not calibrated
-    pattern_seed: int = 415                      # the pattern is fixed per device
+    # at 4 spp 0.104 px against 0.060 px with these spots, same dot size (tools/d415_subpixel_rms.py)
+    pattern_px_per_deg: float = positive(40.0)   # bitmap resolution: 0.025 deg texels, about 0.5 image px at 1280
+    dot_fwhm_deg: float = positive(0.1)          # estimate: spot FWHM about 2 image px at 1280 (the size the tent had); not calibrated
+    pattern_seed: int = non_negative(415)        # the pattern is fixed per device
     # renderer's light selection (noise only, not the mean): the direct integrator picks one light per
     # sample; with equal weights the projector, which brings about 99 % of the IR signal (ambient about 1 %,
-    # scripts/d415_sphere_noise.py), got only 1 of 3 samples in the study rooms, and that selection noise
+    # d415_sphere_noise in docs/probes.md), got only 1 of 3 samples in the study rooms, and that selection noise
     # was most of the model's depth noise: subpixel RMS 0.28 px at 4 spp against Intel's 0.08 px
-    # (scripts/d415_subpixel_rms.py, with the old texel dots). Weight 100 (about the projector's share over
+    # (tools/d415_subpixel_rms.py, with the old texel dots). Weight 100 (about the projector's share over
     # one ambient light's) gave 0.096 px at 4 spp without speckle; 1000 gave 0.099 (within seed noise)
-    projector_sampling_weight: float = 100.0
+    projector_sampling_weight: float = positive(100.0)
     # laser speckle (stereo.laser_speckle): the D400 projector is a laser (datasheet: class 1 laser product,
     # 850 nm), so each imager sees its own speckle on rough surfaces, multiplying the dot light. Grain: FWHM of
     # the PSF intensity, 1.03 lambda N / pixel pitch = 1.03 * 0.85 um * 2.0 / 1.4 um = 1.25 px (datasheet
     # f/2.0 depth lens, OV2740 1.4 um pixels; estimates from memory, unchecked). Contrast: calibrated so the
     # converged render (64 spp) meets Intel's subpixel RMS of about 0.08 px (librealsense issue 3904; the
     # board at 1 / 1.5 / 2 m, raw depth, central 20 % ROI, seed 0): contrast 0 / 0.14 / 0.18 give
-    # 0.039 / 0.077 / 0.094 px, 0.08 at 0.147 (scripts/d415_subpixel_rms.py --param spp=64). At the study's
+    # 0.039 / 0.077 / 0.094 px, 0.08 at 0.147 (tools/d415_subpixel_rms.py --spp 64). At the study's
     # 4 spp the dots' pixel-coverage noise adds to it: 0.090 px with the speckle, 0.056 px without (seeds 0-1).
     # Those figures were on the (then opaque) wooden board; since wood is translucent (stop 5) the target is
     # an opaque board of wall paint: 1 m, 64 spp, seed 0: 0.043 / 0.081 px at contrast 0 / 0.15, 0.08 at 0.145,
     # so 0.15 stands (on the translucent wood: 0.137 px)
-    speckle_contrast: float = 0.15
-    speckle_grain_px: float = 1.25
+    speckle_contrast: float = unit_interval(0.15)
+    speckle_grain_px: float = non_negative(1.25)
     # -- rendering --
     band: str = "nir"
     # direct integrator. The pixel-coverage noise of the ~2 px dots sets much of the depth noise: board at
     # 1 / 2 / 3 m (high accuracy, seed 0) E_f median 2.0 / 9.2 / 22.6 mm at 4 spp, 1.0 / 4.3 / 11.4 at 16,
-    # 0.9 / 2.9 / 7.8 at 64 (scripts/d415_units.py board_wood_ 000mm_0deg --param spp=N). A real pixel
+    # 0.9 / 2.9 / 7.8 at 64 (d415_units in docs/probes.md). A real pixel
     # integrates its area without sampling noise, so the excess is a rendering limit, not the device's.
     # 4 spp is kept for the study's time budget (16 spp: quick study 6.4 min instead of about 4, the
     # full study past 60 min); raise spp for noise figures (NOTES.md)
-    spp: int = 4
+    spp: int = count(4)
     integrator: str = "direct"
     # a pixel integrates the dot light over its area without sampling noise; 4 independent samples leave
     # 84 % (of the mean) Monte Carlo noise on the projector-lit pair of the 500 mm sphere shot, 210 % on the
-    # iron spheres, the multi-jittered sampler about half that (scripts/d415_sphere_noise.py; the ambient
+    # iron spheres, the multi-jittered sampler about half that (d415_sphere_noise in docs/probes.md; the ambient
     # part is 1 % of the signal and its noise 0.2-0.5 %, so it is not denoised)
     sampler: str = "multijitter"
     # -- imagers (OmniVision OV2740 class, 1.4 um pixels; values are estimates) --
-    responsivity_e: float = 0.33                 # estimate: e-/(W m^-2 sr^-1 us): f/2.0, 1.4 um pixel, QE ~0.2 at 850 nm
-    full_well_e: float = 4500.0                  # estimate for a 1.4 um pixel
-    read_noise_e: float = 2.5                    # estimate
-    adc_bits: int = 10                           # D4 IR raw images are 10 bit (Y16 stream carries 10 significant bits)
-    psf_sigma_px: float = 0.7                    # estimate: lens blur
-    exposure_us: float = 33000.0                 # librealsense presets.cpp default depth exposure
-    gain: float = 16.0                           # librealsense presets.cpp default depth gain (16 = unity)
+    responsivity_e: float = positive(0.33)       # estimate: e-/(W m^-2 sr^-1 us): f/2.0, 1.4 um pixel, QE ~0.2 at 850 nm
+    full_well_e: float = positive(4500.0)        # estimate for a 1.4 um pixel
+    read_noise_e: float = non_negative(2.5)      # estimate
+    adc_bits: int = in_range(1, 16, 10)          # D4 IR raw images are 10 bit (Y16 stream carries 10 significant bits)
+    psf_sigma_px: float = non_negative(0.7)      # estimate: lens blur
+    exposure_us: float = positive(33000.0)       # librealsense presets.cpp default depth exposure
+    gain: float = positive(16.0)                 # librealsense presets.cpp default depth gain (16 = unity)
     auto_exposure: bool = True                   # librealsense presets.cpp depth_auto_exposure = 1
-    ae_setpoint: float = 400.0 / 4095.0          # presets.cpp meanIntensitySetPoint 400 (read as 12-bit scale: estimate)
-    exposure_limits_us: tuple = (20.0, 33000.0)  # estimate: up to one frame time at 30 fps
+    ae_setpoint: float = open_unit(400.0 / 4095.0)  # presets.cpp meanIntensitySetPoint 400 (read as 12-bit scale: estimate)
+    # estimate: up to one frame time at 30 fps
+    exposure_limits_us: tuple = vector(2, (20.0, 33000.0), positive=True, ordered=True)
     # -- matcher --
     # the D4 ASIC's matching cost is built on a census transform (librealsense presets.cpp: census window
     # 9 x 9 in every preset, HDAD lambdaCensus / lambdaAD); "census" models that part (window (7, 9), the
@@ -208,67 +210,59 @@ class D415Params:
     # (OpenCV StereoSGBM_3WAY's Birchfield-Tomasi cost on x-Sobel images), which the view-dependent
     # brightness of glossy metal misleads (see the module docstring, "Processing")
     matcher_cost: str = "census"
-    num_disparities: int = 128                   # D4 searches 126 levels (min-Z ~0.45 m at 1280x720, datasheet); 128 for SGBM
-    block_size: int = 9                          # librealsense presets: census 9 x 9
-    p1: float = 8.0                              # OpenCV's recommended SGBM penalties per block pixel (8, 32)
-    p2: float = 32.0
-    uniqueness_ratio: float = 10.0               # default preset (see PRESETS: second-peak 325 -> 10 %, estimate of scale)
+    num_disparities: int = at_least(16, 128)     # D4 searches 126 levels (min-Z ~0.45 m at 1280x720, datasheet); 128 for SGBM
+    block_size: int = count(9)                   # librealsense presets: census 9 x 9
+    p1: float = non_negative(8.0)                # OpenCV's recommended SGBM penalties per block pixel (8, 32)
+    p2: float = non_negative(32.0)
+    uniqueness_ratio: float = percent(10.0)      # default preset (see PRESETS: second-peak 325 -> 10 %, estimate of scale)
     lr_check: bool = True                        # the D4 always runs its left-right agreement test
-    lr_max_diff_px: float = 1.5                  # default preset: lrAgreeThreshold 24 read as 1/16 px (estimate)
-    texture_threshold: float = 0.0               # default preset: textureDifferenceThreshold 0 (presets.cpp)
-    confidence_threshold: float = 0.0            # the D4 exposes no correlation-confidence gate
-    subpixel_refine_iters: int = 0               # off: its linear-interpolation Gauss-Newton steps are noisy on 2 px dots (sd 0.2 px)
+    lr_max_diff_px: float = non_negative(1.5)    # default preset: lrAgreeThreshold 24 read as 1/16 px (estimate)
+    texture_threshold: float = non_negative(0.0)  # default preset: textureDifferenceThreshold 0 (presets.cpp)
+    confidence_threshold: float = non_negative(0.0)  # the D4 exposes no correlation-confidence gate
+    subpixel_refine_iters: int = non_negative(0)  # off: its linear-interpolation Gauss-Newton steps are noisy on 2 px dots (sd 0.2 px)
     # sub-pixel: OpenCV's parabola on its aggregated cost locks to integer disparities (up to 0.3 px, i.e.
     # 1.4 mm at 0.5 m and 3.5 mm at 0.8 m: terraces on a sphere cap, MatcherParams.subpixel_ssd_step);
     # the D4 reports 1/32 px whose linearity between integer disparities Intel tunes in firmware (white
     # paper "Subpixel Linearity Improvement for Intel RealSense Depth Camera D400 Series", A-factor,
     # 3-5x better linearity), so the matcher's fraction is re-fitted on the block's SSD at half-pixel
     # samples (bias < 0.03 px; 0.5 px is the coarsest spacing that meets that, tests/test_stereo.py)
-    subpixel_ssd_step: float = 0.5
-    subpixel_bits: int = 5                       # the D4 reports 1/32 px (librealsense DISPARITY32: 5 fractional bits)
-    speckle_window_px: int = 648                 # see _preset: 8 block areas (9 x 9), every preset (calibrated for the census cost, scripts/d415_speckle_scale.py)
-    speckle_range_px: float = 1.0                # estimate
+    subpixel_ssd_step: float = unit_interval(0.5, unit="px")
+    subpixel_bits: int = in_range(0, 5, 5)       # the D4 reports 1/32 px (librealsense DISPARITY32: 5 fractional bits)
+    speckle_window_px: int = non_negative(648)   # see _preset: 8 block areas (9 x 9), every preset (calibrated for the census cost, tools/d415_speckle_scale.py)
+    speckle_range_px: float = non_negative(1.0)  # estimate
     reject_range_edge: bool = True               # a winner at the last searched disparity is no verified minimum
-    min_block_cost: float = 1.0                  # D4 Depth Control "score minimum threshold" (scoreThreshA) read as: reject identical windows (estimate)
-    median_kernel: int = 0                       # thesis 4.1: no median filter used
+    min_block_cost: float = non_negative(1.0)    # D4 Depth Control "score minimum threshold" (scoreThreshA) read as: reject identical windows (estimate)
+    median_kernel: int = one_of((0, 1, 3, 5, 7), 0)  # thesis 4.1: no median filter used
     # -- post-processing (librealsense defaults; the thesis used spatial, temporal and hole filling) --
     spatial_filter: bool = True                  # thesis 4.1: spatial, temporal and hole filling on, defaults
-    spatial_alpha: float = pp.SPATIAL_DEFAULTS["alpha"]
-    spatial_delta: float = pp.SPATIAL_DEFAULTS["delta"]      # in 1/32 px disparity units
-    spatial_iterations: int = pp.SPATIAL_DEFAULTS["iterations"]
+    spatial_alpha: float = unit_interval(pp.SPATIAL_DEFAULTS["alpha"])
+    spatial_delta: float = non_negative(pp.SPATIAL_DEFAULTS["delta"])  # in 1/32 px disparity units
+    spatial_iterations: int = non_negative(pp.SPATIAL_DEFAULTS["iterations"])
     temporal_filter: bool = True
-    temporal_alpha: float = pp.TEMPORAL_DEFAULTS["alpha"]
-    temporal_delta: float = pp.TEMPORAL_DEFAULTS["delta"]    # in 1/32 px disparity units
-    temporal_persistence: int = pp.TEMPORAL_DEFAULTS["persistence"]
-    temporal_frames: int = 1                     # frames of a static scene fed to the temporal filter (1: pass-through)
+    temporal_alpha: float = unit_interval(pp.TEMPORAL_DEFAULTS["alpha"])
+    temporal_delta: float = non_negative(pp.TEMPORAL_DEFAULTS["delta"])  # in 1/32 px disparity units
+    temporal_persistence: int = non_negative(pp.TEMPORAL_DEFAULTS["persistence"])
+    temporal_frames: int = count(1)              # frames of a static scene fed to the temporal filter (1: pass-through)
     hole_filling: bool = True
-    hole_filling_mode: int = pp.HOLE_FILLING_DEFAULT_MODE
-    disparity_units_per_px: float = 32.0         # librealsense DISPARITY32: 5 fractional bits
-    depth_units_m: float = 0.001                 # the D400 Z16 depth stream's unit (librealsense default depth units 1 mm); 0: no Z16 step
+    hole_filling_mode: int = one_of((0, 1, 2), pp.HOLE_FILLING_DEFAULT_MODE,
+                                    what="a librealsense hole-filling mode (0 fill from left, 1 farest from "
+                                         "around, 2 nearest from around)")
+    disparity_units_per_px: float = positive(32.0)  # librealsense DISPARITY32: 5 fractional bits
+    depth_units_m: float = positive(0.001)       # the D400 Z16 depth stream's unit (librealsense default depth units 1 mm); 0: no Z16 step
     # -- range --
-    min_range_m: float = 0.0
-    max_range_m: float = 10.0                    # datasheet: max range approx. 10 m (varies with conditions)
+    min_range_m: float = non_negative(0.0, below="max_range_m")
+    max_range_m: float = positive(10.0)          # datasheet: max range approx. 10 m (varies with conditions)
     # -- optional registration to the RGB camera --
     align_to_rgb: bool = False
-    rgb_width: int = 1280                        # datasheet RGB 1920 x 1080; 1280 x 720 mode default here (speed)
-    rgb_height: int = 720
-    rgb_fov_x_deg: float = 69.4                  # datasheet: RGB HFOV 69.4 deg
-    rgb_offset_m: tuple = (-0.015, 0.0, 0.0)     # estimate: RGB camera about 15 mm beside the left imager
-    rgb_spp: int = 8                             # render setting (not a device figure): samples of the colour image, which
+    rgb_width: int = count(1280)                 # datasheet RGB 1920 x 1080; 1280 x 720 mode default here (speed)
+    rgb_height: int = count(720)
+    rgb_fov_x_deg: float = fov(69.4)             # datasheet: RGB HFOV 69.4 deg
+    rgb_offset_m: tuple = vector(3, (-0.015, 0.0, 0.0))  # estimate: RGB camera about 15 mm beside the left imager
+    rgb_spp: int = count(8)                      # render setting (not a device figure): samples of the colour image, which
     # align_to_rgb renders as frame.images["rgb"] (denoised direct light) for colour segmentation
 
     def __post_init__(self):
-        if self.width <= 0 or self.height <= 0:
-            raise ValueError("width and height must be positive")
-        if self.baseline_m <= 0:
-            raise ValueError(f"baseline_m must be > 0, got {self.baseline_m}")
-        if self.temporal_frames < 1:
-            raise ValueError(f"temporal_frames must be >= 1, got {self.temporal_frames}")
-        if int(self.rgb_spp) < 1:
-            raise ValueError(f"rgb_spp must be >= 1, got {self.rgb_spp}")
-        if self.hole_filling_mode not in (0, 1, 2):
-            raise ValueError(f"hole_filling_mode must be 0 (fill from left), 1 (farest from around) or "
-                             f"2 (nearest from around), as librealsense's, got {self.hole_filling_mode!r}")
+        check_rules(self)
 
 
 # librealsense presets.cpp -> matcher thresholds. Second-peak threshold (325 default) scales our
@@ -281,7 +275,7 @@ class D415Params:
 # closer than min-Z), the wrong-match regions left after 3 block areas are 1140 px (60 deg) and 1541 px
 # (30 deg board at 500 mm, whose near part is also closer than min-Z), none after 5, with the same number of
 # right pixels (375478 at 60 deg), while true surfaces are connected over 1e3-1e4+ px (a 30 mm sphere at
-# 800 mm is about 1100 px) (scripts/d415_speckle_scale.py, at the calibrated noise: projector weight 100,
+# 800 mm is about 1100 px) (tools/d415_speckle_scale.py, at the calibrated noise: projector weight 100,
 # Gaussian dots, speckle contrast 0.15; with the render's light-selection noise the regions were 40..240 px).
 # That was with the SGBM cost. The census cost (default since stop 10, with its penalties per block pixel)
 # aggregates wrong matches over larger coherent regions: the same script and rule (the smallest window

@@ -55,7 +55,8 @@ from ..geometry import register_depth as _register_depth
 from ..render import mitsuba_backend as mb
 from ..render.request import Imager, RenderRequest
 from ..scene.camera import Intrinsics
-from .base import seed_sequence
+from .base import (at_least, check_rules, count, finite, in_range, non_negative, one_of, percent, seed_sequence,
+                   unit_interval, vector)
 from .imager import ImagerModel, auto_exposure_us, expose, laser_speckle, to_8bit
 from .stereo_core import MatchResult, assign_reasons, census_transform, match
 
@@ -172,42 +173,37 @@ class MatcherParams:
     """
 
     cost: str = "sad"
-    num_disparities: int = 128
-    min_disparity: int = 0
-    block_size: int = 7
-    p1: float = 8.0
-    p2: float = 32.0
-    uniqueness_ratio: float = 10.0
+    num_disparities: int = at_least(16, 128)
+    min_disparity: int = finite(0)
+    block_size: int = count(7)
+    p1: float = non_negative(8.0)
+    p2: float = non_negative(32.0)
+    uniqueness_ratio: float = percent(10.0)
     lr_check: bool = True
-    lr_max_diff_px: float = 1.0
-    texture_threshold: float = 0.0
-    confidence_threshold: float = 0.0
-    subpixel_bits: int = 4
-    speckle_window_px: int = 0
-    speckle_range_px: float = 1.0
-    median_kernel: int = 0
-    pre_filter_cap: int = 31
-    census_window: tuple = (7, 9)
-    subpixel_refine_iters: int = 0
-    confidence_window: int = 0
+    lr_max_diff_px: float = non_negative(1.0)
+    texture_threshold: float = non_negative(0.0)
+    confidence_threshold: float = non_negative(0.0)
+    subpixel_bits: int = in_range(0, 5, 4)
+    speckle_window_px: int = non_negative(0)
+    speckle_range_px: float = non_negative(1.0)
+    median_kernel: int = one_of((0, 1, 3, 5, 7), 0)
+    pre_filter_cap: int = count(31)     # OpenCV StereoSGBM raises anything below 15 to 15
+    census_window: tuple = vector(2, (7, 9), positive=True)
+    subpixel_refine_iters: int = non_negative(0)
+    confidence_window: int = non_negative(0)
     reject_range_edge: bool = False
-    min_block_cost: float = 0.0
-    subpixel_ssd_step: float = 0.0
+    min_block_cost: float = non_negative(0.0)
+    subpixel_ssd_step: float = unit_interval(0.0, unit="px")
 
     def __post_init__(self):
+        check_rules(self)
         if self.cost not in ("sad", "census"):
             raise ValueError(f"MatcherParams.cost must be 'sad' or 'census', got {self.cost!r}")
-        if self.block_size < 1 or self.block_size % 2 == 0:
+        if self.block_size % 2 == 0:
             raise ValueError(f"MatcherParams.block_size must be odd and >= 1, got {self.block_size}")
-        if self.num_disparities < 16 or (self.cost == "sad" and self.num_disparities % 16):
+        if self.cost == "sad" and self.num_disparities % 16:
             raise ValueError(f"MatcherParams.num_disparities must be >= 16 (a multiple of 16 for 'sad'), "
                              f"got {self.num_disparities}")
-        if self.median_kernel not in (0, 1, 3, 5, 7):
-            raise ValueError(f"MatcherParams.median_kernel must be 0, 3, 5 or 7, got {self.median_kernel}")
-        if not 0 <= self.subpixel_ssd_step <= 1:
-            raise ValueError(f"MatcherParams.subpixel_ssd_step must be in [0, 1] px, got {self.subpixel_ssd_step}")
-        if not 0 <= self.subpixel_bits <= 5:
-            raise ValueError(f"MatcherParams.subpixel_bits must be in 0..5, got {self.subpixel_bits}")
         h, w = self.census_window
         if h % 2 == 0 or w % 2 == 0 or h * w - 1 > 63:
             raise ValueError(f"MatcherParams.census_window must be odd x odd with at most 63 bits, got {h}x{w}")

@@ -64,22 +64,26 @@ delivered at 320 x 240 by keeping every second pixel (fx = fy = 262.5, cx = 159.
 numbers describe), and registered onto the 640 x 480 colour grid where the paper's measures are
 taken (:func:`register_depth`); a 320 x 240 map fills at most a quarter of that grid, which is why
 the published density is about 23 %. The cover's field parameters are fitted by
-``scripts/calibrate_pepper.py`` and read from ``pepper_cover.py`` next to this module.
+``tools/calibrate_pepper.py`` and read from ``pepper_cover.py`` next to this module.
 """
 from __future__ import annotations
 
+import ast
 import functools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
+from scipy.ndimage import maximum_filter
 
 from ..frame import Frame, Invalid, Truth
-from ..geometry import register_depth
+from ..geometry import backproject, project, register_depth
 from ..render.request import Imager, ProjectorEmitter, RenderRequest
 from ..scene.camera import Intrinsics
-from .base import Sensor, seed_sequence
+from .base import (Sensor, at_least, check_rules, count, finite, fov, in_range, non_negative, one_of, open_unit,
+                   positive, seed_sequence, unit_interval, vector)
 
 __all__ = ["Xtion", "PepperXtion", "XtionParams", "CoverParams", "speckle_pattern", "reference_image",
            "match_pattern", "MatchResult", "disparity_to_depth", "depth_to_disparity", "quantise_disparity",
@@ -106,15 +110,14 @@ class CoverParams:
     Image content that would fall at (u, v) without the cover falls at (u + dx, v + dy).
     """
 
-    amplitude_px: float = 0.0
-    wavelength_px: float = 200.0
-    phase_rad: float = 0.0
-    prism_px: float = 0.0
+    amplitude_px: float = finite(0.0)
+    wavelength_px: float = positive(200.0)
+    phase_rad: float = finite(0.0)
+    prism_px: float = finite(0.0)
     source: str = "none"
 
     def __post_init__(self):
-        if not self.wavelength_px > 0:
-            raise ValueError(f"CoverParams.wavelength_px must be > 0, got {self.wavelength_px}")
+        check_rules(self)
 
     @property
     def is_zero(self) -> bool:
@@ -126,65 +129,61 @@ class XtionParams:
     """Parameters of a PrimeSense-type structured-light camera (defaults: standalone ASUS Xtion)."""
 
     # --- IR camera (the depth map is computed on its grid) ---
-    width: int = 640                    # REFERENCE.md section 2 (Xtion depth 640 x 480)
-    height: int = 480
-    fov_x_deg: float = 58.0             # REFERENCE.md section 2 (58 x 45 deg); square pixels give 45.1 deg V
-    fx: float | None = None             # explicit IR intrinsics override the FOV (all four or none)
-    fy: float | None = None
-    cx: float | None = None
-    cy: float | None = None
-    output_step: int = 1                # 1: depth on the IR grid; 2: every second pixel (QVGA mode)
+    width: int = count(640)             # REFERENCE.md section 2 (Xtion depth 640 x 480)
+    height: int = count(480)
+    fov_x_deg: float = fov(58.0)        # REFERENCE.md section 2 (58 x 45 deg); square pixels give 45.1 deg V
+    fx: float | None = positive(None)   # explicit IR intrinsics override the FOV (all four or none)
+    fy: float | None = positive(None)
+    cx: float | None = finite(None)
+    cy: float | None = finite(None)
+    output_step: int = one_of((1, 2), 1)  # 1: depth on the IR grid; 2: every second pixel (QVGA mode)
     # --- emitter ---
-    baseline_m: float = 0.075           # REFERENCE.md section 2 ("about 75 mm projector-camera")
-    projector_side: int = 1             # +1: projector at +x of the camera frame (Kinect-style layout; estimate)
-    pattern_oversample: int = 2         # pattern cells per camera pixel and axis (estimate: dots smaller than a pixel)
-    dot_fill: float = 0.035             # share of lit pattern cells: ~1 dot per 7 camera px (estimate, Kinect-like density)
-    pattern_seed: int = 1354            # the diffractive element is fixed: one pattern per device model (arbitrary)
-    projector_intensity: float = 1.0    # Mitsuba projector scale: a facing Lambertian plane at z returns
+    baseline_m: float = positive(0.075)  # REFERENCE.md section 2 ("about 75 mm projector-camera")
+    projector_side: int = one_of((-1, 1), 1)  # +1: projector at +x of the camera frame (Kinect-style layout; estimate)
+    pattern_oversample: int = count(2)  # pattern cells per camera pixel and axis (estimate: dots smaller than a pixel)
+    # share of lit pattern cells: ~1 dot per 7 camera px (estimate, Kinect-like density)
+    dot_fill: float = open_unit(0.035)
+    pattern_seed: int = non_negative(1354)  # the diffractive element is fixed: one pattern per device model (arbitrary)
+    projector_intensity: float = positive(1.0)  # Mitsuba projector scale: a facing Lambertian plane at z returns
                                         # albedo * scale * pattern / z^2 (test_ir_radiometry)
-    render_near_m: float = 0.4          # nearest depth the projected pattern margin covers (estimate)
+    render_near_m: float = positive(0.4)  # nearest depth the projected pattern margin covers (estimate)
     # --- imager ---
-    spp: int = 16                       # samples per pixel of the IR render (pixel-area integration; ~0.1 px
+    spp: int = count(16)                # samples per pixel of the IR render (pixel-area integration; ~0.1 px
                                         # disparity noise floor, measured while writing this module)
-    psf_sigma_px: float = 0.8           # optical blur of the IR lens, Gaussian sigma (estimate)
-    signal_e_1m: float = 60000.0        # electrons a pixel would collect if fully lit by the pattern on an albedo-1
+    psf_sigma_px: float = non_negative(0.8)  # optical blur of the IR lens, Gaussian sigma (estimate)
+    signal_e_1m: float = positive(60000.0)  # electrons a pixel would collect if fully lit by the pattern on an albedo-1
                                         # Lambertian plane at 1 m (a dot covers ~1/4 pixel and is blurred, so dot
                                         # peaks on a white board reach full well near 0.45 m: estimate)
-    full_well_e: float = 10000.0        # (estimate, small-pixel CMOS)
-    read_noise_e: float = 12.0          # (estimate)
-    adc_bits: int = 10                  # (estimate; OpenNI's IR stream of PrimeSense devices carries 10-bit values)
+    full_well_e: float = positive(10000.0)  # (estimate, small-pixel CMOS)
+    read_noise_e: float = non_negative(12.0)  # (estimate)
+    adc_bits: int = in_range(1, 16, 10)  # (estimate; OpenNI's IR stream of PrimeSense devices carries 10-bit values)
     # --- processing ---
-    ref_distance_m: float = 1.5         # stored reference plane z0 (value: estimate; principle: Khoshelham & Elberink 2012)
-    window_px: int = 9                  # correlation window, 9 x 9 (issue 5; Kinect literature)
-    subpixel_steps: int = 8             # 1/8-pixel disparity quantisation (Khoshelham & Elberink 2012)
-    search_min_m: float = 0.45          # depth range of the disparity search (estimate)
-    search_max_m: float = 8.0           # (estimate)
-    min_range_m: float = 0.5            # reported depth range (estimate; REFERENCE.md gives 0.8-3.5 m as the
-    max_range_m: float = 4.5            # recommended range, devices report somewhat beyond it)
-    min_contrast_snr: float = 2.0       # window pattern contrast (noise removed) over expected noise (estimate)
-    max_saturated_share: float = 0.25   # window share of clipped pixels (estimate)
-    min_ncc: float = 0.5                # correlation threshold (estimate)
-    min_ncc_margin: float = 0.06        # best minus second-best distinct peak (estimate)
-    speckle_max_px: int = 60            # blobs smaller than this are removed (estimate; VGA)
-    speckle_max_diff_px: float = 1.0    # disparity step that separates blobs (estimate)
+    # stored reference plane z0 (value: estimate; principle: Khoshelham & Elberink 2012)
+    ref_distance_m: float = positive(1.5)
+    window_px: int = at_least(3, 9)     # correlation window, 9 x 9 (issue 5; Kinect literature)
+    subpixel_steps: int = count(8)      # 1/8-pixel disparity quantisation (Khoshelham & Elberink 2012)
+    search_min_m: float = positive(0.45, below="search_max_m")  # depth range of the disparity search (estimate)
+    search_max_m: float = positive(8.0)  # (estimate)
+    # reported depth range (estimate; REFERENCE.md gives 0.8-3.5 m as the recommended range, devices report
+    # somewhat beyond it)
+    min_range_m: float = non_negative(0.5, below="max_range_m")
+    max_range_m: float = positive(4.5)
+    # window pattern contrast (noise removed) over expected noise (estimate)
+    min_contrast_snr: float = non_negative(2.0)
+    max_saturated_share: float = unit_interval(0.25)  # window share of clipped pixels (estimate)
+    min_ncc: float = in_range(-1, 1, 0.5, what="a correlation")  # correlation threshold (estimate)
+    min_ncc_margin: float = non_negative(0.06)  # best minus second-best distinct peak (estimate)
+    speckle_max_px: int = non_negative(60)  # blobs smaller than this are removed (estimate; VGA)
+    speckle_max_diff_px: float = non_negative(1.0)  # disparity step that separates blobs (estimate)
     cover: CoverParams | None = None    # lens cover in front of the IR camera (Pepper)
 
     def __post_init__(self):
+        check_rules(self)
         explicit = [self.fx, self.fy, self.cx, self.cy]
         if any(v is not None for v in explicit) and any(v is None for v in explicit):
             raise ValueError("give all of fx, fy, cx, cy or none of them")
-        if self.window_px < 3 or self.window_px % 2 == 0:
-            raise ValueError(f"window_px must be odd and >= 3, got {self.window_px}")
-        if self.output_step not in (1, 2):
-            raise ValueError(f"output_step must be 1 or 2, got {self.output_step}")
-        if self.projector_side not in (-1, 1):
-            raise ValueError(f"projector_side must be +1 or -1, got {self.projector_side}")
-        if not (0 < self.search_min_m < self.search_max_m):
-            raise ValueError("need 0 < search_min_m < search_max_m")
-        if self.min_range_m >= self.max_range_m:
-            raise ValueError("need min_range_m < max_range_m")
-        if self.subpixel_steps < 1 or self.pattern_oversample < 1:
-            raise ValueError("subpixel_steps and pattern_oversample must be >= 1")
+        if self.window_px % 2 == 0:
+            raise ValueError(f"window_px must be odd, got {self.window_px}")
         if isinstance(self.cover, dict):
             object.__setattr__(self, "cover", CoverParams(**self.cover))
 
@@ -271,7 +270,6 @@ def _reference_cached(K, baseline_m, side, k, fill, seed, near, window, z0, psf,
 def _blur(img: np.ndarray, sigma: float) -> np.ndarray:
     if sigma <= 0:
         return img.astype(np.float32, copy=True)
-    import cv2
     return cv2.GaussianBlur(img.astype(np.float32), (0, 0), sigmaX=float(sigma), sigmaY=float(sigma),
                             borderType=cv2.BORDER_REFLECT)
 
@@ -379,7 +377,6 @@ def match_pattern(ir: np.ndarray, ref: np.ndarray, d_min: int, d_max: int, windo
 def _match_strip(ir, ref, d_min, d_max, window_px, M):
     """NCC cost volume of one strip of rows; returns best shift, its NCC, the NCC of its left and
     right neighbours and the best NCC at least 2 shifts away (-2 where undefined)."""
-    import cv2
     H, W = ir.shape
     We = ref.shape[1]
     w = window_px
@@ -445,7 +442,6 @@ def read_pepper_cover_file(path: Path | None = None) -> dict | None:
 
     The file is a small Python module (so that it ships with the package) holding two literal dicts,
     ``COVER`` and ``PROVENANCE``; it is parsed, not imported."""
-    import ast
     path = Path(path) if path else PEPPER_COVER_FILE
     if not path.is_file():
         return None
@@ -460,11 +456,11 @@ def read_pepper_cover_file(path: Path | None = None) -> dict | None:
 
 
 def load_pepper_cover(path: Path | None = None) -> CoverParams:
-    """Fitted cover parameters written by ``scripts/calibrate_pepper.py --write`` (zero field if absent)."""
+    """Fitted cover parameters written by ``tools/calibrate_pepper.py --install`` (zero field if absent)."""
     data = read_pepper_cover_file(path)
     name = Path(path).name if path else PEPPER_COVER_FILE.name
     if data is None:
-        return CoverParams(source=f"missing {name}: zero field; run scripts/calibrate_pepper.py --write")
+        return CoverParams(source=f"missing {name}: zero field; run tools/calibrate_pepper.py --install")
     c = data["cover"]
     return CoverParams(amplitude_px=float(c["amplitude_px"]), wavelength_px=float(c["wavelength_px"]),
                        phase_rad=float(c["phase_rad"]), prism_px=float(c.get("prism_px", 0.0)),
@@ -548,7 +544,6 @@ class Xtion(Sensor):
         img = np.nan_to_num(np.asarray(radiance, np.float32), nan=0.0)
         cover = self.params.cover
         if cover is not None and not cover.is_zero:
-            import cv2
             dx, dy = cover_displacement(K, cover)
             u, v = np.meshgrid(np.arange(K.width, dtype=np.float32), np.arange(K.height, dtype=np.float32))
             img = cv2.remap(img, u - dx, v - dy, interpolation=cv2.INTER_CUBIC, borderMode=cv2.BORDER_CONSTANT,
@@ -570,7 +565,6 @@ class Xtion(Sensor):
 
     # -- process -------------------------------------------------------------------------------------
     def process(self, views, scene, T_world_cam, seed):
-        import cv2
         p = self.params
         K = self.ir_intrinsics
         rng = seed_sequence(seed, self.name, "ir_noise")
@@ -649,7 +643,6 @@ class Xtion(Sensor):
     def _projector_sees(self, depth_m: np.ndarray, proj_view) -> np.ndarray:
         """Shadow map: True where the surface seen by an output pixel is also the first surface the
         projector sees along its own ray (tolerance 1 % + 5 mm)."""
-        from ..geometry import backproject, project
         Ko = self.intrinsics
         valid = np.isfinite(depth_m)
         out = np.ones(depth_m.shape, bool)
@@ -664,7 +657,6 @@ class Xtion(Sensor):
         inside = (ui >= 0) & (ui < Kp.width) & (vi >= 0) & (vi < Kp.height)
         zmap = np.where(np.isfinite(proj_view.depth_m), proj_view.depth_m, np.inf)
         # the nearest-pixel sample can hit a neighbour at edges: take the farthest of the 3 x 3 neighbourhood
-        from scipy.ndimage import maximum_filter
         zmax = maximum_filter(zmap, size=3, mode="nearest")
         zp = np.full(len(pts), np.inf)
         zp[inside] = zmax[vi[inside], ui[inside]]
@@ -682,14 +674,14 @@ def _pepper_cover_default() -> CoverParams:
 class PepperXtionParams(XtionParams):
     """Pepper 1.8a head Xtion: published intrinsics, QVGA delivery, lens cover (fitted)."""
 
-    fx: float | None = 525.0            # NaoQi intrinsics for 640 x 480 (REFERENCE.md section 2; Pepper paper sec. V)
-    fy: float | None = 525.0
-    cx: float | None = 319.5
-    cy: float | None = 239.5
-    output_step: int = 2                # delivered 320 x 240 (REFERENCE.md section 2)
+    fx: float | None = positive(525.0)  # NaoQi intrinsics for 640 x 480 (REFERENCE.md section 2; Pepper paper sec. V)
+    fy: float | None = positive(525.0)
+    cx: float | None = finite(319.5)
+    cy: float | None = finite(239.5)
+    output_step: int = one_of((1, 2), 2)  # delivered 320 x 240 (REFERENCE.md section 2)
     cover: CoverParams | None = field(default_factory=_pepper_cover_default)   # pepper_cover.py (fitted)
     register: bool = True               # also register the depth onto the 640 x 480 colour grid
-    colour_offset_m: tuple = (0.0, 0.0, 0.0)  # colour camera relative to the depth camera; the published
+    colour_offset_m: tuple = vector(3, (0.0, 0.0, 0.0))  # colour camera relative to the depth camera; the published
                                         # measures use one set of intrinsics for both (Pepper paper sec. V)
 
 

@@ -23,7 +23,7 @@ Physical chain and where each observed effect comes from
    back walls of :func:`simsensors.scene.studies._room`), which lights the board again on paths metres
    longer. The board's direct return falls with d^2 and with cos(incidence), the room's light on it far
    less, so the share of late light - and the bias - grows with distance and incidence: measured
-   (``scripts/tof_room_probe.py``, ``scripts/tof_study_check.py``) mean(z - z_true) on the board about
+   (``tof_room_probe``, ``tof_study_check`` in docs/probes.md) mean(z - z_true) on the board about
    +4 / +17 / +43 / +90 / +161 / +245 mm at 0.5 / 1 / 1.5 / 2 / 2.5 / 3 m and 0 deg, +580 to +595 mm at
    60 deg and 3 m (one-bounce transport: under +25 mm; thesis: about +700 mm). The concrete wall
    intercepts nearly all of the beam itself, so there the room adds little (+20 mm at 3 m; REFERENCE
@@ -75,13 +75,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from ..frame import Frame, Invalid, Truth
 from ..geometry import range_to_depth
 from ..render.request import Imager, RenderRequest
 from ..scene.camera import Intrinsics
-from .base import Sensor, seed_sequence
+from .base import (Sensor, check_rules, count, finite, fov, in_range, non_negative, open_unit, percent, positive,
+                   seed_sequence, unit_interval, vector)
 
 __all__ = ["BaslerToF", "BaslerToFParams"]
 
@@ -91,78 +93,72 @@ C_M_PER_NS = 0.299792458  # speed of light, m/ns (SI)
 @dataclass(frozen=True)
 class BaslerToFParams:
     # --- geometry -------------------------------------------------------------------------------
-    width: int = 640                    # REFERENCE.md section 2 (640 x 480 depth resolution)
-    height: int = 480
-    fov_x_deg: float = 57.0             # REFERENCE.md section 2 (57 x 43 deg); square pixels -> 44.3 deg vertical
+    width: int = count(640)             # REFERENCE.md section 2 (640 x 480 depth resolution)
+    height: int = count(480)
+    fov_x_deg: float = fov(57.0)        # REFERENCE.md section 2 (57 x 43 deg); square pixels -> 44.3 deg vertical
     # --- emitter (REFERENCE.md section 2: 8 NIR LEDs; positions/sizes estimates) -------------------
-    led_offset_x_m: float = 0.035       # estimate: LED banks left and right of the lens (product photos)
-    led_bank_size_m: tuple = (0.012, 0.040)   # estimate: 4 LEDs in a column per bank
-    led_intensity_w_sr: float = 4.0     # estimate: peak on-axis radiant intensity of all 8 LEDs (~0.5 W/sr each)
-    led_half_power_deg: float = 35.0    # estimate: beam sized to the FOV (half diagonal ~35 deg)
+    led_offset_x_m: float = finite(0.035)  # estimate: LED banks left and right of the lens (product photos)
+    led_bank_size_m: tuple = vector(2, (0.012, 0.040), positive=True)  # estimate: 4 LEDs in a column per bank
+    led_intensity_w_sr: float = positive(4.0)  # estimate: peak on-axis radiant intensity of all 8 LEDs (~0.5 W/sr each)
+    # estimate: beam sized to the FOV (half diagonal ~35 deg)
+    led_half_power_deg: float = in_range(0, 90, 35.0, lo_open=True, hi_open=True, what="a beam's half-power angle",
+                                         unit="deg")
     # --- modulation -------------------------------------------------------------------------------
     scheme: str = "pulsed"              # thesis 2.7.2 / REFERENCE.md section 2: pulsed ToF
-    max_range_m: float = 13.32          # REFERENCE.md section 2: 13.32 m maximum -> T_p = 2 R / c
-    cw_freq_mhz: float = 11.25          # only for scheme="cw" (estimate; c / 2f = 13.32 m)
+    max_range_m: float = positive(13.32)  # REFERENCE.md section 2: 13.32 m maximum -> T_p = 2 R / c
+    cw_freq_mhz: float = positive(11.25)  # only for scheme="cw" (estimate; c / 2f = 13.32 m)
     # --- light transport (rendering) --------------------------------------------------------------
-    max_bounces: int = 8                # surface vertices per path (1 = no multipath). In a closed room
+    max_bounces: int = count(8)         # surface vertices per path (1 = no multipath). In a closed room
     # (wall albedo 0.8) the inter-reflection series converges slowly: on the board at 60 deg / 3 m the
     # multipath bias is 306 / 416 / 489 / 584 / 601 mm with 3 / 4 / 5 / 8 / 12 vertices
-    # (scripts/tof_room_probe.py), so 8 leaves about 3 % of it; light transport itself has no limit
-    spp: int = 12                       # samples per pixel (pixel-area integration), see the benchmark
-    indirect_fraction: float = 0.5      # share of paths continued past the first vertex (unbiased)
-    rr_after_bounces: int = 3           # Russian roulette past this many vertices (rendering only, unbiased)
-    rr_survival: float = 0.5            # ... continuing with this probability at each further vertex
-    denoise_radius_px: int | None = None   # guided filter on indirect light; None -> 8 px at 640 wide
+    # (tof_room_probe in docs/probes.md), so 8 leaves about 3 % of it; light transport itself has no limit
+    spp: int = count(12)                # samples per pixel (pixel-area integration), see the benchmark
+    indirect_fraction: float = unit_interval(0.5)  # share of paths continued past the first vertex (unbiased)
+    rr_after_bounces: int = non_negative(3)  # Russian roulette past this many vertices (rendering only, unbiased)
+    rr_survival: float = open_unit(0.5)  # ... continuing with this probability at each further vertex
+    denoise_radius_px: int | None = non_negative(None)  # guided filter on indirect light; None -> 8 px at 640 wide
     denoise_filter: str = "edge_aware"  # rendering only: "guided" alone, or "edge_aware" (then an a-trous
     # pass along flat surfaces, :func:`simsensors.render.tof._edge_aware`; stop 15, NOTES.md); both need
     # denoise_radius_px > 0 (0 leaves the indirect light unfiltered)
-    denoise_iterations: int | None = None   # edge_aware: dilations 1 .. 2^(n-1) px; None -> 5 at 640 wide
+    denoise_iterations: int | None = count(None)  # edge_aware: dilations 1 .. 2^(n-1) px; None -> 5 at 640 wide
     # (measured choice, stop 15 NOTES.md: 6 flattened the 60 deg / 3 m board, 4 left more noise)
     ambient: bool = True                # room light in the NIR band (scene lights' nir_fraction)
-    ambient_spp: int = 2                # (rendered at half resolution: it only adds shot noise)
+    ambient_spp: int = count(2)         # (rendered at half resolution: it only adds shot noise)
     # --- imager -----------------------------------------------------------------------------------
     exposure_auto: bool = True          # uos/basler_tof driver default (ExposureAuto Continuous)
-    exposure_ms: float = 15.0           # uos/basler_tof driver default exposure (15000 us) when not auto
-    exposure_min_ms: float = 0.3        # uos/basler_tof driver: 300 - 30000 us
-    exposure_max_ms: float = 30.0
-    auto_exposure_target: float = 0.7   # estimate: AE brings the 98th percentile gate charge to 70 % full well
-    auto_exposure_percentile: float = 98.0   # estimate
-    signal_e_at_1m: float = 80000.0     # estimate: e- (G0 + G1) from a white (rho = 1) Lambertian at 1 m on axis, 15 ms
-    full_well_e: float = 60000.0        # estimate: per gate (typical of CCD/CMOS ToF pixels, 10 - 20 um)
-    read_noise_e: float = 30.0          # estimate: per gate read-out
-    vignetting_exponent: float = 4.0    # natural cos^4 relative illumination (textbook radiometry)
-    psf_sigma_px: float = 0.5           # estimate: lens blur (Gaussian core)
-    scatter_fraction: float = 0.02      # estimate: share of light spread by in-lens/sensor scattering
-    scatter_sigma_frac: float = 0.15    # estimate: scatter halo width as a share of the image width
+    exposure_ms: float = positive(15.0)  # uos/basler_tof driver default exposure (15000 us) when not auto
+    exposure_min_ms: float = positive(0.3, at_most="exposure_max_ms")  # uos/basler_tof driver: 300 - 30000 us
+    exposure_max_ms: float = positive(30.0)
+    # estimate: AE brings the 98th percentile gate charge to 70 % full well
+    auto_exposure_target: float = open_unit(0.7)
+    auto_exposure_percentile: float = percent(98.0)  # estimate
+    # estimate: e- (G0 + G1) from a white (rho = 1) Lambertian at 1 m on axis, 15 ms
+    signal_e_at_1m: float = positive(80000.0)
+    full_well_e: float = positive(60000.0)  # estimate: per gate (typical of CCD/CMOS ToF pixels, 10 - 20 um)
+    read_noise_e: float = non_negative(30.0)  # estimate: per gate read-out
+    vignetting_exponent: float = non_negative(4.0)  # natural cos^4 relative illumination (textbook radiometry)
+    psf_sigma_px: float = non_negative(0.5)  # estimate: lens blur (Gaussian core)
+    # estimate: share of light spread by in-lens/sensor scattering
+    scatter_fraction: float = in_range(0, 1, 0.02, hi_open=True)
+    scatter_sigma_frac: float = open_unit(0.15)  # estimate: scatter halo width as a share of the image width
     # (mechanism: Mure-Dubois & Hugli 2007, "Real-time scattering compensation for time-of-flight camera";
     #  Karel, Ghuffar & Pfeifer 2012, Photogramm. Rec. 27(138) - amounts for the Basler are not published)
     # --- processing (camera firmware; defaults from the uos/basler_tof driver config) --------------
-    confidence_threshold: int = 2048    # uos/basler_tof BaslerToF.cfg default, 16-bit confidence (0..65535)
+    # uos/basler_tof BaslerToF.cfg default, 16-bit confidence (0..65535)
+    confidence_threshold: int = in_range(0, 65535, 2048)
     spatial_filter: bool = True         # uos/basler_tof default on; thesis 4.2: spatial filter on
     temporal_filter: bool = True        # uos/basler_tof default on; thesis 4.2: temporal filter on
-    temporal_strength: int = 190        # uos/basler_tof default FilterStrength 190 (50..240)
-    outlier_tolerance_mm: float = 2000.0   # uos/basler_tof default OutlierTolerance 2000 mm
-    spatial_sigma_k: float = 3.0        # estimate: neighbours within k predicted sigma are averaged
+    # uos/basler_tof default FilterStrength 190 (50..240)
+    temporal_strength: int = in_range(50, 240, 190, what="Basler FilterStrength")
+    outlier_tolerance_mm: float = non_negative(2000.0)  # uos/basler_tof default OutlierTolerance 2000 mm
+    spatial_sigma_k: float = non_negative(3.0)  # estimate: neighbours within k predicted sigma are averaged
 
     def __post_init__(self):
+        check_rules(self)
         if self.scheme not in ("pulsed", "cw"):
             raise ValueError(f"scheme must be 'pulsed' or 'cw', got {self.scheme!r}")
-        if self.max_bounces < 1:
-            raise ValueError(f"max_bounces must be >= 1, got {self.max_bounces}")
-        if self.spp < 1:
-            raise ValueError(f"spp must be >= 1, got {self.spp}")
-        if not 50 <= self.temporal_strength <= 240:
-            raise ValueError(f"temporal_strength must be in 50..240 (Basler FilterStrength), got {self.temporal_strength}")
-        if not 0 <= self.confidence_threshold <= 65535:
-            raise ValueError(f"confidence_threshold must be in 0..65535, got {self.confidence_threshold}")
-        if not 0 < self.exposure_min_ms <= self.exposure_max_ms:
-            raise ValueError("need 0 < exposure_min_ms <= exposure_max_ms")
         if self.denoise_filter not in ("guided", "edge_aware"):
             raise ValueError(f"denoise_filter must be 'guided' or 'edge_aware', got {self.denoise_filter!r}")
-        if self.denoise_iterations is not None and self.denoise_iterations < 1:
-            raise ValueError(f"denoise_iterations must be >= 1 (or None), got {self.denoise_iterations}")
-        if not 0.0 <= self.scatter_fraction < 1.0:
-            raise ValueError(f"scatter_fraction must be in [0, 1), got {self.scatter_fraction}")
 
     # derived quantities -------------------------------------------------------------------------
     @property
@@ -250,7 +246,6 @@ class BaslerToF(Sensor):
 
     def _optics(self, imgs: list) -> list:
         """Lens blur and stray light applied to every image of light through the lens."""
-        import cv2
         p = self.params
         out = []
         for a in imgs:
@@ -305,7 +300,6 @@ class BaslerToF(Sensor):
         cos = 1.0 / np.sqrt(1.0 + x * x + y * y)
         k_e = (np.float32(self._electrons_per_radiance()) * cos ** np.float32(p.vignetting_exponent)).astype(np.float32)
         if "ambient" in views:
-            import cv2
             amb = cv2.resize(views["ambient"].radiance.astype(np.float32), (W, H), interpolation=cv2.INTER_LINEAR)
         else:
             amb = np.zeros((H, W), np.float32)
