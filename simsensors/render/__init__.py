@@ -1,7 +1,9 @@
-"""Physics: the Mitsuba 3 backend, custom integrators and the analytic ray-cast oracle.
+"""Physics: the Mitsuba 3 backend and its integrators (the only package that imports mitsuba / drjit).
 
-``simsensors.render.request`` is pure data and safe to import without Mitsuba; :func:`render` imports
-Mitsuba on first use.
+``simsensors.render.request`` is pure data; the backend imports Mitsuba only when it first renders
+(:mod:`simsensors.render.variant`). Integrators are named in :mod:`simsensors.render.integrators`:
+:func:`list_integrators` gives the usable ones, :func:`integrator_status` says why a declared one is not
+(its module failed to import), :func:`register_integrator` / :func:`declare_integrator` add one.
 """
 import collections
 import contextlib
@@ -10,6 +12,10 @@ import hashlib
 import json
 import pickle
 
+from ..scene import materials
+from . import mitsuba_backend
+from .integrators import (IntegratorUnavailableError, declare_integrator, get_integrator, integrator_status,
+                          list_integrators, register_integrator)
 from .request import (IMAGE_CHANNELS, TRUTH_CHANNELS, Imager, PointEmitter, ProjectorEmitter, RenderedView,
                       RenderRequest, SpotEmitter)
 
@@ -35,7 +41,6 @@ def render_memo(max_entries: int = 4):
 
 
 def _request_key(request) -> str:
-    from ..scene import materials
     scene = request.scene.to_dict() if hasattr(request.scene, "to_dict") else request.scene
     payload = (json.dumps(scene, sort_keys=True, default=str), sorted(materials._REGISTRY.items()),
                request.imagers, request.emitters, request.use_scene_lights, request.seed, request.variant,
@@ -45,8 +50,6 @@ def _request_key(request) -> str:
 
 def render(request):
     """Render a :class:`RenderRequest`; see :func:`simsensors.render.mitsuba_backend.render`."""
-    from . import mitsuba_backend
-    _load_plugins()
     if _MEMO is None:
         return mitsuba_backend.render(request)
     memo, size = _MEMO
@@ -63,15 +66,6 @@ def render(request):
     return views
 
 
-def _load_plugins():
-    import importlib
-    for mod in ("simsensors.render.tof",):
-        try:
-            importlib.import_module(mod)
-        except ModuleNotFoundError as e:
-            if e.name != mod:
-                raise
-
-
 __all__ = ["render", "render_memo", "Imager", "RenderRequest", "RenderedView", "ProjectorEmitter", "PointEmitter",
-           "SpotEmitter", "TRUTH_CHANNELS", "IMAGE_CHANNELS"]
+           "SpotEmitter", "TRUTH_CHANNELS", "IMAGE_CHANNELS", "list_integrators", "integrator_status",
+           "get_integrator", "register_integrator", "declare_integrator", "IntegratorUnavailableError"]

@@ -5,20 +5,21 @@
   jittered inside the pixel (MEASURED.md).
 * Image channels come from ``mi.render`` with a perspective sensor whose intrinsics reproduce the
   imager's K (square pixels) and whose pose is the imager's ``T_world_cam`` in Mitsuba's axes.
-* Custom integrators (e.g. the ToF phasor integrator) register with :func:`register_integrator`.
+* Integrators are looked up in :mod:`simsensors.render.integrators`; custom ones (e.g. the ToF phasor
+  integrator) register with :func:`register_integrator` there.
 """
 from __future__ import annotations
 
 import functools
 import math
 import time
-from typing import Callable
 
 import numpy as np
 
 from ..geometry import range_to_depth
 from ..scene.materials import get_material, list_materials, material_index
 from . import variant as _variant
+from .integrators import _BUILDERS, get_integrator, register_integrator
 from .request import RenderedView, RenderRequest
 from .textures import prefiltered_texture_image, texture_image
 
@@ -27,16 +28,8 @@ __all__ = ["render", "register_integrator", "mitsuba_scene", "CV_TO_MI"]
 # OpenCV camera axes (x right, y down, z forward) -> Mitsuba camera axes (x left, y up, z forward)
 CV_TO_MI = np.diag([-1.0, -1.0, 1.0, 1.0])
 
-_INTEGRATORS: dict[str, Callable] = {}
-
-
-def register_integrator(name: str):
-    """Register ``builder(mi, imager, request) -> (integrator, postprocess)`` where ``postprocess(tensor)``
-    turns the rendered ``(H, W, C)`` array into a dict of named channels."""
-    def deco(fn):
-        _INTEGRATORS[name] = fn
-        return fn
-    return deco
+#: the registered builders (:mod:`simsensors.render.integrators`; :func:`get_integrator` loads a plugin's module)
+_INTEGRATORS = _BUILDERS
 
 
 def _mi():
@@ -440,9 +433,7 @@ _DENOISE_AOVS = "alb:albedo,dd:depth,nn:sh_normal,si:shape_index"
 
 
 def _images(mi, mis, imager, request, lut=None, centre_shape_index=None):
-    if imager.integrator not in _INTEGRATORS:
-        raise ValueError(f"unknown integrator {imager.integrator!r}; known: {sorted(_INTEGRATORS)}")
-    integ, post = _INTEGRATORS[imager.integrator](mi, imager, request)
+    integ, post = get_integrator(imager.integrator)(mi, imager, request)
     if hasattr(integ, "set_shape_delays") and lut is not None:
         integ.set_shape_delays(_subsurface_delays_m(request.scene, imager.band, lut))
     denoise = bool(getattr(imager, "denoise", False))

@@ -88,9 +88,12 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 
-from .mitsuba_backend import register_integrator
+from .denoise import atrous_linear_filter, atrous_linear_weights, normal_power_exponent
+from .integrators import register_integrator
+from .mitsuba_backend import pixel_rays_cam_cached
 
 __all__ = ["C_M_PER_NS", "GEOMETRY_CHANNELS", "gate_response", "DEFAULT_LEDS", "DEFAULTS", "tof_config", "guided_filter",
            "linear_channels"]
@@ -175,7 +178,6 @@ def tof_config(params: dict) -> dict:
     if not cfg["denoise_plane_tol"] > 0:
         raise ValueError(f"tof integrator: denoise_plane_tol must be positive, got {cfg['denoise_plane_tol']}")
     cfg["denoise_normal_power"] = float(cfg["denoise_normal_power"])
-    from .denoise import normal_power_exponent
     try:
         normal_power_exponent(cfg["denoise_normal_power"])
     except ValueError as e:
@@ -193,7 +195,6 @@ def guided_filter(guide: np.ndarray, inputs: list, radius: int, eps: float) -> l
     Box windows of ``(2 radius + 1)^2`` pixels (edges reflected); ``eps`` in guide units squared.
     The output is linear in each input.
     """
-    import cv2
     k = (2 * radius + 1, 2 * radius + 1)
 
     def box(a):
@@ -221,7 +222,7 @@ dr = None
 def _integrator_class(mi_module):
     """The integrator class for the active variant (Mitsuba classes are variant specific)."""
     global mi, dr
-    import drjit
+    import drjit  # deferred: Dr.Jit is needed only once Mitsuba renders (render.variant loads it)
     mi, dr = mi_module, drjit
     key = mi.variant()
     if key in _CLASSES:
@@ -519,8 +520,6 @@ def _edge_aware(cfg: dict, ch: dict, lin: list, guided: list, intrinsics) -> lis
     """The indirect channels filtered along surfaces (:func:`simsensors.render.denoise.atrous_linear_filter`)
     where a pixel's samples all hit one shape with one normal; the guided filter's result elsewhere (mixed
     pixels at depth edges, whose geometry is no single surface)."""
-    from .mitsuba_backend import pixel_rays_cam_cached
-    from .denoise import atrous_linear_filter, atrous_linear_weights
     if intrinsics is None:
         raise ValueError("tof integrator: denoise_filter 'edge_aware' needs the imager's intrinsics")
     cov = ch["coverage"]

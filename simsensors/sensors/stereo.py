@@ -52,7 +52,7 @@ import numpy as np
 
 from ..frame import Frame, Invalid, Truth
 from ..geometry import register_depth as _register_depth
-from ..render import mitsuba_backend as mb
+from ..render.integrators import get_integrator
 from ..render.request import Imager, RenderRequest
 from ..scene.camera import Intrinsics
 from .base import (at_least, check_rules, count, finite, in_range, non_negative, one_of, percent, seed_sequence,
@@ -279,8 +279,10 @@ class StereoSensor:
         self.matcher_params()
         Imager("check", self.intrinsics, np.eye(4), band=p.band, spp=p.spp, integrator=p.integrator,
                sampler=str(getattr(p, "sampler", "independent")))
-        if p.integrator not in mb._INTEGRATORS:
-            raise ValueError(f"unknown integrator {p.integrator!r}; known: {sorted(mb._INTEGRATORS)}")
+        get_integrator(p.integrator)   # ValueError for an unknown name, the import error of a broken plugin
+        if p.integrator == "tof":
+            raise ValueError("integrator 'tof' renders time-of-flight gates, not the radiance a stereo pair needs; "
+                             "use 'direct' or 'path'")
 
     # -- geometry ----------------------------------------------------------------------------------
     @property
