@@ -8,9 +8,10 @@ reach the LEDs through BSDF sampling, so smooth metals return their LED glints).
 at the optical centre and cover the pixel footprint in stratified jittered samples, so a pixel on a
 depth edge integrates foreground and background in proportion to their areas; at the first vertex
 the LED bank is stratified over the pixel's samples too (the banks' path lengths differ by up to
-~2 cm at the image corners, so a random bank choice would leave mm-level noise in the mean path). Each connected path carries a weight ``w`` (returned radiance, linear, arbitrary units)
-and its optical length ``L`` (camera -> x1 -> ... -> xk -> LED, metres). Per pixel it accumulates,
-separately for one-bounce paths (``direct_``) and longer ones (``indirect_``),
+~2 cm at the image corners, so a random bank choice would leave mm-level noise in the mean path). Each
+connected path carries a weight ``w`` (returned radiance, linear, arbitrary units) and its optical length
+``L`` (camera -> x1 -> ... -> xk -> LED, metres). Per pixel it accumulates, separately for one-bounce paths
+(``direct_``) and longer ones (``indirect_``),
 
 * ``amplitude`` : sum w                                   (returned NIR light)
 * ``pathlen_w`` : sum w * L                               (mean path = pathlen_w / amplitude)
@@ -95,8 +96,8 @@ from .denoise import atrous_linear_filter, atrous_linear_weights, normal_power_e
 from .integrators import register_integrator
 from .mitsuba_backend import pixel_rays_cam_cached
 
-__all__ = ["C_M_PER_NS", "GEOMETRY_CHANNELS", "gate_response", "DEFAULT_LEDS", "DEFAULTS", "tof_config", "guided_filter",
-           "linear_channels"]
+__all__ = ["C_M_PER_NS", "GEOMETRY_CHANNELS", "gate_response", "DEFAULT_LEDS", "DEFAULTS", "tof_config",
+           "guided_filter", "linear_channels"]
 
 C_M_PER_NS = 0.299792458  # speed of light in vacuum, m/ns (SI definition; air n ~ 1.0003 ignored)
 
@@ -200,17 +201,17 @@ def guided_filter(guide: np.ndarray, inputs: list, radius: int, eps: float) -> l
     def box(a):
         return cv2.boxFilter(a, -1, k, normalize=True, borderType=cv2.BORDER_REFLECT)
 
-    I = guide.astype(np.float32)
-    mI = box(I)
-    vI = box(I * I) - mI * mI
+    Ig = guide.astype(np.float32)
+    mI = box(Ig)
+    vI = box(Ig * Ig) - mI * mI
     den = vI + np.float32(eps)
     out = []
     for p in inputs:
         p = p.astype(np.float32)
         mp = box(p)
-        a = (box(I * p) - mI * mp) / den
+        a = (box(Ig * p) - mI * mp) / den
         b = mp - a * mI
-        out.append(box(a) * I + box(b))
+        out.append(box(a) * Ig + box(b))
     return out
 
 
@@ -543,16 +544,16 @@ def _edge_aware(cfg: dict, ch: dict, lin: list, guided: list, intrinsics) -> lis
     # again by the floor and walls) is kept while the sample noise around it is averaged away; plain F
     # flattened the 60 deg / 3 m board's multipath gradient (stop 15, NOTES.md). Linear in the channels.
     rng_m = np.where(pure, ch["hit_range"], np.nan)
-    I = np.where(pure, rng_m - (np.nanmedian(rng_m) if pure.any() else 0.0), 0.0).astype(np.float32)
+    Ir = np.where(pure, rng_m - (np.nanmedian(rng_m) if pure.any() else 0.0), 0.0).astype(np.float32)
     eps = np.float32(cfg["denoise_eps_m"] ** 2)
-    first = F([I, I * I] + list(guided) + [I * g for g in guided])
+    first = F([Ir, Ir * Ir] + list(guided) + [Ir * g for g in guided])
     mI, mII = first[0], first[1]
     k = len(guided)
     den = np.maximum(mII - mI * mI, 0.0) + eps
     a = [(first[2 + k + c] - mI * first[2 + c]) / den for c in range(k)]
     b = [first[2 + c] - a[c] * mI for c in range(k)]
     second = F(a + b)
-    return [np.where(pure, second[c] * I + second[k + c], guided[c]).astype(np.float32) for c in range(k)]
+    return [np.where(pure, second[c] * Ir + second[k + c], guided[c]).astype(np.float32) for c in range(k)]
 
 
 @register_integrator("tof")

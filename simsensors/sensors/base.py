@@ -414,7 +414,8 @@ class Sensor:
         if not isinstance(scene, Scene):
             raise TypeError(f"scene must be a Scene (e.g. ss.load_scene(name)), got {type(scene).__name__}")
         if stream is not None and not isinstance(stream, dict):
-            raise TypeError(f"stream must be a dict (the device state of a stream) or None, got {type(stream).__name__}")
+            raise TypeError(f"stream must be a dict (the device state of a stream) or None, "
+                            f"got {type(stream).__name__}")
         T = scene.T_world_cam if pose is None else np.asarray(pose, dtype=np.float64)
         why = rigid_transform_problem(T)
         if why:

@@ -208,8 +208,10 @@ class OakDLiteParams:
     subpixel: bool = False                       # StereoDepth::setSubpixel / AlgorithmControl.enableSubpixel
     # AlgorithmControl.subpixelFractionalBits, used when subpixel
     subpixel_fractional_bits: int = one_of((3, 4, 5), 3, what="DepthAI subpixelFractionalBits")
-    subpixel_refine_iters: int = non_negative(0)  # DepthAI: software interpolation on the engine's cost volume (no image refinement)
-    speckle_window_px: int = non_negative(0)     # DepthAI speckle filter disabled by default (PostProcessing.speckleFilter)
+    # DepthAI: software interpolation on the engine's cost volume (no image refinement)
+    subpixel_refine_iters: int = non_negative(0)
+    # DepthAI speckle filter disabled by default (PostProcessing.speckleFilter)
+    speckle_window_px: int = non_negative(0)
     speckle_range_px: float = non_negative(1.0)  # unused while the speckle window is 0
     # RawStereoDepthConfig.PostProcessing.median = MedianFilter::KERNEL_5x5 (options 0/3/5/7); applied on
     # the disparity with invalid pixels as 0, and skipped with 4 or 5 fractional bits ("Median filter
@@ -242,15 +244,17 @@ class OakDLiteParams:
     rgb_height: int = count(480)
     rgb_fov_x_deg: float = fov(69.0)             # Luxonis docs: IMX214 colour camera HFOV ~69 deg
     rgb_offset_m: tuple = vector(3, (0.0375, 0.0, 0.0))  # Luxonis docs: colour camera centred between the mono pair
-    rgb_spp: int = count(8)                      # render setting (not a device figure): samples of the colour image, which
-    # align_to_rgb renders as frame.images["rgb"] (denoised direct light) for colour segmentation
+    # render setting (not a device figure): samples of the colour image, which align_to_rgb renders as
+    # frame.images["rgb"] (denoised direct light) for colour segmentation
+    rgb_spp: int = count(8)
 
     def __post_init__(self):
         check_rules(self)
         if self.engine not in ("shared", "depthai"):
             raise ValueError(f"engine must be 'shared' or 'depthai', got {self.engine!r}")
         if isinstance(self.invalidate_edge_px, bool) or not isinstance(self.invalidate_edge_px, (int, np.integer)):
-            raise ValueError(f"invalidate_edge_px must be an integer number of columns, got {self.invalidate_edge_px!r}")
+            raise ValueError(f"invalidate_edge_px must be an integer number of columns, "
+                             f"got {self.invalidate_edge_px!r}")
 
     @property
     def subpixel_bits(self) -> int:

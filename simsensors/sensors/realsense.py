@@ -136,11 +136,15 @@ class D415Params:
     baseline_m: float = positive(0.055)
     # -- projector --
     projector: bool = True                       # laser on (librealsense default laser_state 1)
-    projector_offset_m: tuple = vector(3, (0.0275, 0.0, 0.0))  # estimate: between the imagers (Intel projector white paper fig. 1)
+    # estimate: between the imagers (Intel projector white paper fig. 1)
+    projector_offset_m: tuple = vector(3, (0.0275, 0.0, 0.0))
     projector_fov_x_deg: float = fov(67.0)       # datasheet: projector FOV 67 x 41 deg
     projector_fov_y_deg: float = fov(41.0)
-    projector_power_w: float = non_negative(0.3)  # estimate: optical power of the dot field (D4xx class-1 VCSEL projectors, a few 100 mW)
-    dot_pitch_deg: float = positive(0.3)         # estimate: one dot per 0.3 deg cell, ~3.0e4 dots over 67 x 41 deg (denser than the D435, whose ~5000 dots the Intel white paper gives); not calibrated
+    # estimate: optical power of the dot field (D4xx class-1 VCSEL projectors, a few 100 mW)
+    projector_power_w: float = non_negative(0.3)
+    # estimate: one dot per 0.3 deg cell, ~3.0e4 dots over 67 x 41 deg (denser than the D435, whose ~5000 dots the Intel
+    # white paper gives); not calibrated
+    dot_pitch_deg: float = positive(0.3)
     # Tried at stop 8 and reverted: 0.57 deg, the effective pitch of the public D415 pattern imitation
     # HJS-HJS/ir-patterned-depth-image-generator (two 12.6 px lattices at fx 894 px), with the speckle
     # recalibrated to 0.08 px (contrast 0.077). With about one dot per 9 x 9 window this matcher loses the
@@ -154,7 +158,8 @@ class D415Params:
     # under bilinear lookup, a tent with kinks whose pixel coverage 4 samples estimate poorly: subpixel RMS
     # at 4 spp 0.104 px against 0.060 px with these spots, same dot size (tools/d415_subpixel_rms.py)
     pattern_px_per_deg: float = positive(40.0)   # bitmap resolution: 0.025 deg texels, about 0.5 image px at 1280
-    dot_fwhm_deg: float = positive(0.1)          # estimate: spot FWHM about 2 image px at 1280 (the size the tent had); not calibrated
+    # estimate: spot FWHM about 2 image px at 1280 (the size the tent had); not calibrated
+    dot_fwhm_deg: float = positive(0.1)
     pattern_seed: int = non_negative(415)        # the pattern is fixed per device
     # renderer's light selection (noise only, not the mean): the direct integrator picks one light per
     # sample; with equal weights the projector, which brings about 99 % of the IR signal (ambient about 1 %,
@@ -192,7 +197,8 @@ class D415Params:
     # part is 1 % of the signal and its noise 0.2-0.5 %, so it is not denoised)
     sampler: str = "multijitter"
     # -- imagers (OmniVision OV2740 class, 1.4 um pixels; values are estimates) --
-    responsivity_e: float = positive(0.33)       # estimate: e-/(W m^-2 sr^-1 us): f/2.0, 1.4 um pixel, QE ~0.2 at 850 nm
+    # estimate: e-/(W m^-2 sr^-1 us): f/2.0, 1.4 um pixel, QE ~0.2 at 850 nm
+    responsivity_e: float = positive(0.33)
     full_well_e: float = positive(4500.0)        # estimate for a 1.4 um pixel
     read_noise_e: float = non_negative(2.5)      # estimate
     adc_bits: int = in_range(1, 16, 10)          # D4 IR raw images are 10 bit (Y16 stream carries 10 significant bits)
@@ -200,7 +206,8 @@ class D415Params:
     exposure_us: float = positive(33000.0)       # librealsense presets.cpp default depth exposure
     gain: float = positive(16.0)                 # librealsense presets.cpp default depth gain (16 = unity)
     auto_exposure: bool = True                   # librealsense presets.cpp depth_auto_exposure = 1
-    ae_setpoint: float = open_unit(400.0 / 4095.0)  # presets.cpp meanIntensitySetPoint 400 (read as 12-bit scale: estimate)
+    # presets.cpp meanIntensitySetPoint 400 (read as 12-bit scale: estimate)
+    ae_setpoint: float = open_unit(400.0 / 4095.0)
     # estimate: up to one frame time at 30 fps
     exposure_limits_us: tuple = vector(2, (20.0, 33000.0), positive=True, ordered=True)
     # -- matcher --
@@ -210,16 +217,19 @@ class D415Params:
     # (OpenCV StereoSGBM_3WAY's Birchfield-Tomasi cost on x-Sobel images), which the view-dependent
     # brightness of glossy metal misleads (see the module docstring, "Processing")
     matcher_cost: str = "census"
-    num_disparities: int = at_least(16, 128)     # D4 searches 126 levels (min-Z ~0.45 m at 1280x720, datasheet); 128 for SGBM
+    # D4 searches 126 levels (min-Z ~0.45 m at 1280x720, datasheet); 128 for SGBM
+    num_disparities: int = at_least(16, 128)
     block_size: int = count(9)                   # librealsense presets: census 9 x 9
     p1: float = non_negative(8.0)                # OpenCV's recommended SGBM penalties per block pixel (8, 32)
     p2: float = non_negative(32.0)
-    uniqueness_ratio: float = percent(10.0)      # default preset (see PRESETS: second-peak 325 -> 10 %, estimate of scale)
+    # default preset (see PRESETS: second-peak 325 -> 10 %, estimate of scale)
+    uniqueness_ratio: float = percent(10.0)
     lr_check: bool = True                        # the D4 always runs its left-right agreement test
     lr_max_diff_px: float = non_negative(1.5)    # default preset: lrAgreeThreshold 24 read as 1/16 px (estimate)
     texture_threshold: float = non_negative(0.0)  # default preset: textureDifferenceThreshold 0 (presets.cpp)
     confidence_threshold: float = non_negative(0.0)  # the D4 exposes no correlation-confidence gate
-    subpixel_refine_iters: int = non_negative(0)  # off: its linear-interpolation Gauss-Newton steps are noisy on 2 px dots (sd 0.2 px)
+    # off: its linear-interpolation Gauss-Newton steps are noisy on 2 px dots (sd 0.2 px)
+    subpixel_refine_iters: int = non_negative(0)
     # sub-pixel: OpenCV's parabola on its aggregated cost locks to integer disparities (up to 0.3 px, i.e.
     # 1.4 mm at 0.5 m and 3.5 mm at 0.8 m: terraces on a sphere cap, MatcherParams.subpixel_ssd_step);
     # the D4 reports 1/32 px whose linearity between integer disparities Intel tunes in firmware (white
@@ -228,10 +238,12 @@ class D415Params:
     # samples (bias < 0.03 px; 0.5 px is the coarsest spacing that meets that, tests/test_stereo.py)
     subpixel_ssd_step: float = unit_interval(0.5, unit="px")
     subpixel_bits: int = in_range(0, 5, 5)       # the D4 reports 1/32 px (librealsense DISPARITY32: 5 fractional bits)
-    speckle_window_px: int = non_negative(648)   # see _preset: 8 block areas (9 x 9), every preset (calibrated for the census cost, tools/d415_speckle_scale.py)
+    # see _preset: 8 block areas (9 x 9), every preset (calibrated for the census cost, tools/d415_speckle_scale.py)
+    speckle_window_px: int = non_negative(648)
     speckle_range_px: float = non_negative(1.0)  # estimate
     reject_range_edge: bool = True               # a winner at the last searched disparity is no verified minimum
-    min_block_cost: float = non_negative(1.0)    # D4 Depth Control "score minimum threshold" (scoreThreshA) read as: reject identical windows (estimate)
+    # D4 Depth Control "score minimum threshold" (scoreThreshA) read as: reject identical windows (estimate)
+    min_block_cost: float = non_negative(1.0)
     median_kernel: int = one_of((0, 1, 3, 5, 7), 0)  # thesis 4.1: no median filter used
     # -- post-processing (librealsense defaults; the thesis used spatial, temporal and hole filling) --
     spatial_filter: bool = True                  # thesis 4.1: spatial, temporal and hole filling on, defaults
@@ -248,7 +260,8 @@ class D415Params:
                                     what="a librealsense hole-filling mode (0 fill from left, 1 farest from "
                                          "around, 2 nearest from around)")
     disparity_units_per_px: float = positive(32.0)  # librealsense DISPARITY32: 5 fractional bits
-    depth_units_m: float = positive(0.001)       # the D400 Z16 depth stream's unit (librealsense default depth units 1 mm); 0: no Z16 step
+    # the D400 Z16 depth stream's unit (librealsense default depth units 1 mm); 0: no Z16 step
+    depth_units_m: float = positive(0.001)
     # -- range --
     min_range_m: float = non_negative(0.0, below="max_range_m")
     max_range_m: float = positive(10.0)          # datasheet: max range approx. 10 m (varies with conditions)
@@ -258,8 +271,9 @@ class D415Params:
     rgb_height: int = count(720)
     rgb_fov_x_deg: float = fov(69.4)             # datasheet: RGB HFOV 69.4 deg
     rgb_offset_m: tuple = vector(3, (-0.015, 0.0, 0.0))  # estimate: RGB camera about 15 mm beside the left imager
-    rgb_spp: int = count(8)                      # render setting (not a device figure): samples of the colour image, which
-    # align_to_rgb renders as frame.images["rgb"] (denoised direct light) for colour segmentation
+    # render setting (not a device figure): samples of the colour image, which align_to_rgb renders as
+    # frame.images["rgb"] (denoised direct light) for colour segmentation
+    rgb_spp: int = count(8)
 
     def __post_init__(self):
         check_rules(self)

@@ -166,10 +166,11 @@ class MatcherParams:
         SSD between the two images, sampled at this spacing (px) from -1 to +1 px around the matcher's
         disparity (right image shifted with cubic interpolation), parabola through the lowest sample and
         its neighbours (:func:`_subpixel_ssd`); a fit more than half a pixel from the matcher's value
-        (a window without texture of its own) keeps the matcher's value. OpenCV's parabola on its aggregated Birchfield-Tomasi cost
-        locks to integers (a true fraction of 0.25 reads about 0.06, 0.625 about 0.94: up to 0.3 px, on
-        pixel-integrated dots without any render noise, tests/test_stereo.py); the SSD fit at 0.5 px
-        spacing keeps the bias below 0.03 px there (test tolerance 0.05 px). 0 = off (the aggregator's fraction)
+        (a window without texture of its own) keeps the matcher's value. OpenCV's parabola on its aggregated
+        Birchfield-Tomasi cost locks to integers (a true fraction of 0.25 reads about 0.06, 0.625 about 0.94:
+        up to 0.3 px, on pixel-integrated dots without any render noise, tests/test_stereo.py); the SSD fit at
+        0.5 px spacing keeps the bias below 0.03 px there (test tolerance 0.05 px). 0 = off (the aggregator's
+        fraction)
     """
 
     cost: str = "sad"

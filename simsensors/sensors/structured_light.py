@@ -556,7 +556,8 @@ class Xtion(Sensor):
         p = self.params
         gain = p.signal_e_1m / p.projector_intensity       # electrons per unit radiance (see XtionParams)
         e = self._optics(radiance).astype(np.float64) * gain
-        e = e + np.sqrt(np.maximum(e, 0.0)) * rng.standard_normal(e.shape) + p.read_noise_e * rng.standard_normal(e.shape)
+        e = (e + np.sqrt(np.maximum(e, 0.0)) * rng.standard_normal(e.shape)
+             + p.read_noise_e * rng.standard_normal(e.shape))
         sat = e >= p.full_well_e
         e = np.clip(e, 0.0, p.full_well_e)
         levels = 2 ** p.adc_bits - 1

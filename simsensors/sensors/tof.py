@@ -200,9 +200,9 @@ class BaslerToF(Sensor):
     # ---------------------------------------------------------------------------------------------
     def _leds(self):
         p = self.params
-        I = 0.5 * p.led_intensity_w_sr
+        per_bank = 0.5 * p.led_intensity_w_sr
         return tuple({"centre_m": (sx * p.led_offset_x_m, 0.0, 0.0), "size_m": tuple(p.led_bank_size_m),
-                      "intensity_w_sr": I} for sx in (-1.0, 1.0))
+                      "intensity_w_sr": per_bank} for sx in (-1.0, 1.0))
 
     def integrator_params(self) -> dict:
         p = self.params
@@ -229,7 +229,7 @@ class BaslerToF(Sensor):
         ch = ("depth", "range", "normals", "instance", "material", "tof")
         imagers = [Imager("tof", K, T_world_cam, band="nir", channels=ch, spp=p.spp, integrator="tof",
                           integrator_params=self.integrator_params())]
-        has_nir_light = any(l.nir_fraction > 0 for l in scene.lights)
+        has_nir_light = any(light.nir_fraction > 0 for light in scene.lights)
         if p.ambient and has_nir_light:
             # room light only adds shot noise and is smooth: half resolution is enough
             Ka = Intrinsics.from_fov(max(p.width // 2, 1), max(p.height // 2, 1), p.fov_x_deg)
