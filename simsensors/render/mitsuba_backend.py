@@ -10,17 +10,20 @@
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import time
+import weakref
 
 import numpy as np
 
-from ..geometry import range_to_depth
+from ..geometry import pixel_rays_cam, range_to_depth
 from ..scene.materials import get_material, list_materials, material_index
 from . import variant as _variant
 from .integrators import _BUILDERS, get_integrator, register_integrator
 from .request import RenderedView, RenderRequest
+from .subsurface import apply_subsurface, dipole_mean_path_mm
 from .textures import prefiltered_texture_image, texture_image
 
 __all__ = ["render", "register_integrator", "mitsuba_scene", "CV_TO_MI"]
@@ -136,7 +139,6 @@ def _projector_texture(mi, pattern):
     A read-only float32 pattern (a device's fixed pattern, e.g. the D415's cached bitmap of 2680 x 1560
     texels) gets its texture built once per process and variant: building it took about 0.1 s per capture
     (copy, Bitmap, texture upload). Any other array is converted on every call, since it may change."""
-    import weakref
     pat = np.asarray(pattern, dtype=np.float32)
     if pat.ndim != 2:
         raise ValueError(f"projector pattern must be (H, W), got {pat.shape}")
@@ -189,7 +191,6 @@ _SCENE_CACHE_MAX = 4
 
 def _cached_truth_scene(scene):
     """Geometry-only Mitsuba scene for truth rays, cached per Scene object (scenes are immutable)."""
-    import weakref
     key = id(scene)
     hit = _SCENE_CACHE.get(key)
     if hit is not None and hit[0]() is scene:
@@ -374,7 +375,6 @@ def _inv_cos_cached(K):
 
 @functools.lru_cache(maxsize=8)
 def pixel_rays_cam_cached(K):
-    from ..geometry import pixel_rays_cam
     d = pixel_rays_cam(K).astype(np.float32)
     d.flags.writeable = False
     return d
@@ -492,7 +492,7 @@ def _denoised(imager, img, lut=None, band: str = "visible", centre_shape_index=N
     averaged index must equal the centre's. Without it the grouping of such pixels depended on how Mitsuba
     numbered the shapes, which varies with the process's history (study results differed between runs,
     stop 5)."""
-    from .denoise import denoise_aov_image
+    from .denoise import denoise_aov_image  # deferred: numba kernels load only when an image is denoised
     excluded = None
     if lut is not None and len(lut):
         table = _conductor_materials(band)
@@ -530,7 +530,6 @@ def _subsurface_delays_m(scene, band: str, lut) -> np.ndarray:
     reflected by a translucent material travels inside it, ``eta * mean path`` of the dipole
     (:func:`simsensors.render.subsurface.dipole_mean_path_mm`); 0 for opaque shapes. Time-of-flight
     integrators add it per vertex (:meth:`simsensors.render.tof` ``set_shape_delays``)."""
-    from .subsurface import dipole_mean_path_mm
     lut = np.asarray(lut)
     out = np.zeros(len(lut), np.float32)
     for mid, (mus, mua, eta) in _subsurface_coeffs(scene, band).items():
@@ -541,8 +540,6 @@ def _subsurface_delays_m(scene, band: str, lut) -> np.ndarray:
 def _with_subsurface(mi, scene, imager, radiance, coeffs, truth=None):
     """The imager's radiance with subsurface transport applied (:mod:`simsensors.render.subsurface`), from
     a pixel-centre truth render of depth, normals, instance and material (``truth`` when it has them all)."""
-    import dataclasses
-    from .subsurface import apply_subsurface
     need = ("depth", "normals", "instance", "material")
     tr = truth
     if tr is None or not all(tr.get(k) is not None for k in need):
@@ -569,7 +566,6 @@ def pixel_footprints(mi, scene, imager, stride: int = 4, truth=None) -> dict:
     root is the isotropic footprint (``z / f`` everywhere on a plane facing the camera). Measured on every
     ``stride``-th pixel of a pixel-centre truth render.
     """
-    import dataclasses
     tr = truth
     if tr is None or not all(k in tr for k in ("range", "normals", "instance")):
         mis, lut = _cached_truth_scene(scene)

@@ -163,7 +163,7 @@ class RenderedView:
     T_world_cam: np.ndarray
     depth_m: np.ndarray | None = None
     range_m: np.ndarray | None = None
-    normals_cam: "np.ndarray | LazyArray | None" = None
+    normals_cam: "np.ndarray | None" = None   # or a zero-argument callable giving it (simsensors._lazy)
     instance_id: np.ndarray | None = None
     material_id: np.ndarray | None = None
     radiance: np.ndarray | None = None
