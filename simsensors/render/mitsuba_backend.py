@@ -247,7 +247,7 @@ def _mesh(mi, prim, bsdf, key):
 
 
 def _shape_lookup(mi, mis, meta):
-    import drjit as dr
+    import drjit as dr  # deferred: Dr.Jit loads after variant.activate() has found libLLVM
     shapes = mis.shapes()
     n_mat = len(list_materials())
     rows = []
@@ -269,7 +269,7 @@ def _pixel_rays_dr(mi, imager):
     """World-space unit rays through every pixel centre (row-major), built on the Dr.Jit side.
 
     Same convention as :func:`simsensors.geometry.pixel_rays_cam` (pixel (u, v) centred at (u, v))."""
-    import drjit as dr
+    import drjit as dr  # deferred: Dr.Jit loads after variant.activate() has found libLLVM
     K = imager.intrinsics
     idx = dr.arange(mi.UInt32, K.width * K.height)
     u = mi.Float(idx % K.width)
@@ -287,7 +287,7 @@ def _truth(mi, mis, lut, imager):
     """Exact truth by one fused Dr.Jit kernel: pixel-centre rays, intersection, camera-frame normals facing
     the camera, instance/material ids by table lookup. Only the range -> depth conversion is numpy
     (:func:`simsensors.geometry.range_to_depth`, the one place for it)."""
-    import drjit as dr
+    import drjit as dr  # deferred: Dr.Jit loads after variant.activate() has found libLLVM
     K = imager.intrinsics
     want_n = "normals" in imager.channels
     want_id = "instance" in imager.channels or "material" in imager.channels

@@ -147,7 +147,7 @@ def apply_subsurface(radiance, K, depth_m, normals_cam, instance_id, material_id
     ``coeffs`` maps a material id to ``(mu_s_prime_per_mm, mu_a_per_mm, eta)``; pixels of other materials
     are returned unchanged. ``depth_m``, ``normals_cam``, ``instance_id`` and ``material_id`` are the
     pixel-centre truth of the same view. Returns a new array."""
-    import cv2
+    import cv2  # deferred: OpenCV is heavy; only translucent materials need it
 
     L = np.asarray(radiance, np.float32)
     out = L.copy()

@@ -61,7 +61,7 @@ def activate(variant: str | None = None):
             print(f"simsensors: {msg}", file=sys.stderr)
             warnings.warn(f"{msg}; falling back to the slow scalar_rgb variant", RuntimeWarning, stacklevel=2)
             variant = "scalar_rgb"
-    import mitsuba as mi
+    import mitsuba as mi  # deferred: loads once DRJIT_LIBLLVM_PATH points at a usable libLLVM
     if _active != variant:
         try:
             mi.set_variant(variant)
@@ -85,5 +85,5 @@ def set_thread_count(n: int) -> None:
     """Cap Dr.Jit's worker thread pool at ``n`` threads (for parallel study workers; MEASURED.md:
     Dr.Jit, Open3D and OpenCV each start a pool on all cores and oversubscribe the CPU together)."""
     activate()  # libLLVM path first, so the backend starts the way render() would start it
-    import drjit as dr
+    import drjit as dr  # deferred: as mitsuba above
     dr.set_thread_count(max(1, int(n)))

@@ -138,7 +138,7 @@ def fig_maps(pairs, fig_dir) -> str | None:
     ds = sorted(pairs)
     pick = sorted({ds[0], ds[len(ds) // 2], ds[-1]})
     fig, axes = plt.subplots(len(pick), 5, figsize=(17, 2.9 * len(pick)), squeeze=False)
-    from matplotlib.colors import ListedColormap
+    from matplotlib.colors import ListedColormap  # deferred: matplotlib, the studies extra
     src_cmap = ListedColormap(["black", "#2ca02c", "#d62728"])
     for row, d in zip(axes, pick):
         pr = pairs[d]

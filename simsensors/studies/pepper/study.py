@@ -230,7 +230,7 @@ def segment_board_depth(depth_m, intrinsics, seed_uv, *, threshold_m: float = 0.
     -------
     (H, W) bool
     """
-    import cv2
+    import cv2  # deferred: OpenCV is heavy; only the depth segmentation needs it
 
 
     rng = np.random.default_rng(0) if rng is None else rng
