@@ -20,7 +20,7 @@ from .dataset import DatasetError, write_dataset
 from .dataset.io import DEPTH_SCALE_M, _imwrite16, depth_to_png16, missing_dirs
 from .metrology.fits import fit_plane_lsq, fit_sphere_lsq
 from .scene import SceneError, list_scenes, load_scene
-from .sensors import list_sensors, make_sensor, sensor_class
+from .sensors import list_sensors, make_sensor, sensor_class, sensor_status
 
 __all__ = ["main"]
 
@@ -107,6 +107,9 @@ def cmd_sensors(a) -> int:
         first = " ".join(text.split("\n\n")[0].split())
         sentence = re.split(r"[.]\s+(?=[A-Z])", first)[0].rstrip(".")
         print(f"{n:14s} presets: {presets:40s} {sentence}")
+    for n, why in sensor_status().items():    # registered but not loadable: say so, with the import error
+        if why is not None:
+            print(f"{n:14s} unavailable: {why}")
     return 0
 
 

@@ -117,3 +117,13 @@ def test_a_plugin_module_that_imports_but_registers_nothing(plugin_dir, monkeypa
         R.get_integrator("ss_silent")
     assert R.get_integrator("ss_good").__module__ == "ss_good_plugin"
     assert "ss_good" in R.list_integrators()
+
+
+def test_cli_sensors_lists_an_unavailable_sensor_with_its_import_error(monkeypatch, capsys):
+    from simsensors.cli import main
+    monkeypatch.setitem(S._REGISTRY, "bogus", f"{BOGUS}:Bogus")
+    assert main(["sensors"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("ideal ")
+    bogus = [ln for ln in lines if ln.startswith("bogus ")]
+    assert len(bogus) == 1 and "unavailable" in bogus[0] and BOGUS in bogus[0] and "ModuleNotFoundError" in bogus[0]
