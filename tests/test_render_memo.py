@@ -21,7 +21,7 @@ def test_identical_requests_render_once_and_get_copies(monkeypatch):
         a = sensor.capture(scene, seed=0)
         a.truth.depth_m[:] = -1.0                     # a caller modifying its frame does not touch the memo
         b = sensor.capture(scene, seed=0)
-        c = sensor.capture(scene, seed=1)             # another seed: rendered
+        sensor.capture(scene, seed=1)                 # another seed: rendered
         d = sensor.capture(flat_board(0.9, "matte_white"), seed=0)   # other content: rendered
     assert calls == [0, 0, 1, 0]
     np.testing.assert_array_equal(b.truth.depth_m, ref.truth.depth_m)

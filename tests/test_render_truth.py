@@ -138,8 +138,10 @@ def test_projector_texture_is_cached_per_read_only_pattern_and_renders_as_rgb():
                         emitters=(ProjectorEmitter(pat, T_proj, 62.0, 1.0),), seed=5)
     mono = render(req)["ir"].radiance
     mi = mb._mi()
-    rgb_tex = lambda m, p: m.load_dict({"type": "bitmap", "raw": True, "filter_type": "nearest",
-                                        "bitmap": m.Bitmap(np.repeat(np.asarray(p, np.float32)[..., None], 3, 2))})
+    def rgb_tex(m, p):
+        return m.load_dict({"type": "bitmap", "raw": True, "filter_type": "nearest",
+                            "bitmap": m.Bitmap(np.repeat(np.asarray(p, np.float32)[..., None], 3, 2))})
+
     orig = mb._projector_texture
     try:
         mb._projector_texture = rgb_tex

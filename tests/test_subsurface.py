@@ -43,7 +43,9 @@ def test_kernel_normalised_symmetric_and_scaled_by_the_footprint():
     for k in (fine, coarse):
         assert k.sum() == pytest.approx(1.0, abs=1e-5)
         np.testing.assert_allclose(k, k[::-1, ::-1], atol=1e-7)
-    c = lambda k: k[k.shape[0] // 2, k.shape[1] // 2]
+    def c(k):
+        return k[k.shape[0] // 2, k.shape[1] // 2]
+
     assert c(fine) < c(coarse)                      # the same millimetres cover more pixels when nearer
     # a surface tilted about the image's y axis: one pixel step in u covers twice the surface -> narrower in u
     tilt = screen_kernel([2.0, 0, 0], [0, 1.0, 0], MUS, MUA, ETA)

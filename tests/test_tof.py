@@ -132,7 +132,6 @@ def test_mixed_pixels_at_a_foreground_edge_lie_between_foreground_and_background
         {"kind": "board", "size_m": [1.0, 2.0, 0.02], "position_m": [-0.5, 0.0, 0.76], "material": "matte_white"}]})
     f = ss.make_sensor("basler_tof", **SMALL, **FIXED).capture(scene, seed=0)
     inst = f.truth.instance_id
-    zt = f.truth.depth_m
     edge = np.zeros_like(inst, bool)
     edge[:, 1:] |= inst[:, 1:] != inst[:, :-1]
     edge[:, :-1] |= inst[:, :-1] != inst[:, 1:]

@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..frame import Frame, Invalid, Truth
-from ..geometry import backproject, invert_transform, pixel_rays_cam, register_depth, rigid_transform_problem
+from ..geometry import invert_transform, pixel_rays_cam, register_depth, rigid_transform_problem
 from ..metrology.registration import Similarity, scaled_icp, similarity_from_correspondences
 from ..scene.camera import Intrinsics
 from .planarity import PlanarityParams, planarity_grid

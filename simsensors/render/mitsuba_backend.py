@@ -249,7 +249,6 @@ def _mesh(mi, prim, bsdf, key):
 def _shape_lookup(mi, mis, meta):
     import drjit as dr  # deferred: Dr.Jit loads after variant.activate() has found libLLVM
     shapes = mis.shapes()
-    n_mat = len(list_materials())
     rows = []
     for s in shapes:
         rid = int(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(s))[0]) if not mi.variant().startswith("scalar") else 0
@@ -591,7 +590,6 @@ def pixel_footprints(mi, scene, imager, stride: int = 4, truth=None) -> dict:
 def render(request: RenderRequest) -> dict:
     """Render every imager of ``request``; returns ``{imager.name: RenderedView}``."""
     mi = _variant.activate(request.variant)
-    scalar = mi.variant().startswith("scalar")
     views = {}
     cache = {}
     for imager in request.imagers:

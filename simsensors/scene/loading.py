@@ -57,7 +57,7 @@ def load_scene(path_or_name) -> Scene:
         return scene_from_toml(_read_text(f, str(f)), source=str(f), base_dir=f.parent)
     if p.is_dir():
         raise SceneError("is a directory, not a scene file (a .toml file) or a built-in scene name", s)
-    raise SceneError(f"no such scene file or built-in scene name (see `simsensors scenes`)", s)
+    raise SceneError("no such scene file or built-in scene name (see `simsensors scenes`)", s)
 
 
 def _read_text(p: Path, source: str) -> str:
@@ -210,7 +210,7 @@ def _trajectory(raw, source):
             _check_pose(T, i, source)
         out = tuple(arr)
     else:
-        kind = t.string("kind", choices=("arc",))
+        t.string("kind", choices=("arc",))
         centre = np.asarray(t.vector("centre_m"))
         radius = t.number("radius_m", positive=True)
         n = t.integer("n_poses", lo=1, hi=100000)
@@ -263,5 +263,5 @@ def _validate_placement(scene: Scene, source: str) -> None:
                                  f"objects[{i}] (kind '{o.kind}')", "position_m")
             z = (corners - cam) @ T[:3, 2]
             if np.all(z <= 0) and label == "camera":
-                raise SceneError(f"object lies entirely behind the camera (z_cam <= 0)", source,
+                raise SceneError("object lies entirely behind the camera (z_cam <= 0)", source,
                                  f"objects[{i}] (kind '{o.kind}')", "position_m")

@@ -10,7 +10,7 @@ Adding a material is one :func:`register_material` call (or one entry in ``_BUIL
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 __all__ = ["Appearance", "Material", "register_material", "get_material", "list_materials",
            "material_index"]

@@ -22,7 +22,6 @@ import numpy as np
 
 from .._optional import trimesh
 from ..geometry import rotation_xyz_deg
-from .errors import SceneError
 from .fields import Table
 from .materials import get_material, list_materials
 
