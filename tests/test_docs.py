@@ -54,6 +54,7 @@ def _registries() -> list[dict]:
 
 
 BLOCKS = runnable_blocks(DOC.read_text(encoding="utf-8")) if DOC.is_file() else []
+_BEFORE = [(d, dict(d)) for d in _registries()]     # the registries before any example ran
 
 
 def test_the_architecture_doc_has_its_four_worked_examples():
@@ -68,7 +69,14 @@ def test_block_extraction():
         runnable_blocks("<!-- run -->\ntext\n```python\n```\n")
 
 
-@pytest.mark.parametrize("line, code", BLOCKS, ids=[f"line{n}" for n, _ in BLOCKS])
+def _block_id(line: int) -> str:
+    """The heading above a block (``adding-a-sensor``), for readable test ids."""
+    lines = DOC.read_text(encoding="utf-8").splitlines()[:line]
+    heading = next((t for t in reversed(lines) if t.startswith("#")), f"line {line}")
+    return re.sub(r"[^a-z0-9]+", "-", heading.lstrip("#").strip().lower()).strip("-")
+
+
+@pytest.mark.parametrize("line, code", BLOCKS, ids=[_block_id(n) for n, _ in BLOCKS])
 def test_worked_example_runs(line, code, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     name = f"simsensors_docs_example_{line}"
@@ -84,6 +92,11 @@ def test_worked_example_runs(line, code, tmp_path, monkeypatch):
         for d, before in saved:
             d.clear()
             d.update(before)
+
+
+def test_the_examples_leave_the_registries_as_they_found_them():
+    for d, before in _BEFORE:
+        assert d == before
 
 
 def test_no_work_log_or_machine_paths_in_the_docs():
