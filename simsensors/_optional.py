@@ -9,7 +9,7 @@ from __future__ import annotations
 import importlib
 import types
 
-__all__ = ["LazyModule", "open3d", "cv2", "trimesh", "manifold3d"]
+__all__ = ["LazyModule", "open3d", "cv2", "trimesh", "manifold3d", "scipy_optimize", "scipy_ndimage", "scipy_fft"]
 
 
 class LazyModule(types.ModuleType):
@@ -54,3 +54,8 @@ cv2 = LazyModule("cv2", "pip install opencv-python-headless")
 trimesh = LazyModule("trimesh", "pip install trimesh")
 #: manifold3d (CSG of the study artefacts), a dependency of the package.
 manifold3d = LazyModule("manifold3d", "pip install manifold3d")
+#: SciPy's optimisers (scipy.optimize alone takes most of a second to import), a dependency of the package.
+scipy_optimize = LazyModule("scipy.optimize", "pip install scipy")
+#: SciPy's image filters and FFT (a few tenths of a second each to import).
+scipy_ndimage = LazyModule("scipy.ndimage", "pip install scipy")
+scipy_fft = LazyModule("scipy.fft", "pip install scipy")

@@ -12,8 +12,8 @@ import functools
 from typing import Callable
 
 import numpy as np
-from scipy import fft as sfft
-from scipy import ndimage
+
+from .._optional import scipy_fft as sfft, scipy_ndimage as ndimage
 
 __all__ = ["register_texture", "texture_image", "prefiltered_texture_image", "quantise_sigma", "list_textures",
            "native_size_px"]

@@ -29,10 +29,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import least_squares
 
-from .._optional import manifold3d as mf
-
+from .._optional import manifold3d as mf, scipy_optimize
 from .materials import get_material, list_materials
 from .objects import Primitive, SceneObject, _box_primitive, register_kind
 
@@ -117,7 +115,7 @@ def solve_holder_layout(heights_mm=HOLDER_HEIGHTS_MM, distances_mm=HOLDER_DISTAN
     for _ in range(n_starts):
         x0 = rng.uniform(-300.0, 300.0, 7)
         x0[0] = abs(x0[0]) + 50.0
-        r = least_squares(residuals, x0, xtol=1e-15, ftol=1e-15, gtol=1e-15, method="lm")
+        r = scipy_optimize.least_squares(residuals, x0, xtol=1e-15, ftol=1e-15, gtol=1e-15, method="lm")
         if best is None or r.cost < best.cost - 1e-12:
             best = r
     P = unpack(best.x)
