@@ -70,7 +70,8 @@ def main():
         dframe, mframe = synthetic_pair(scene)
         source = "SYNTHETIC stand-in (ideal capture + synthetic errors)"
     print(f"input: {source} of {scene.name}: depth {dframe.depth_m.shape[1]}x{dframe.depth_m.shape[0]}, "
-          f"monocular {mframe.depth_m.shape[1]}x{mframe.depth_m.shape[0]} (captured in {time.perf_counter() - t0:.1f} s)")
+          f"monocular {mframe.depth_m.shape[1]}x{mframe.depth_m.shape[0]} "
+          f"(captured in {time.perf_counter() - t0:.1f} s)")
     print(f"cores: {cores}; load average before: {os.getloadavg()[0]:.1f}")
     fusion_v2(dframe, mframe)  # warm-up (imports, caches)
     for threads in (1, 2):

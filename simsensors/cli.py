@@ -84,7 +84,8 @@ def cmd_render(a) -> int:
     def progress(i, n, info):
         if not a.quiet:
             msg = "skipped (already complete)" if info == "skipped" else (
-                f"valid {info['valid_pct']:.1f} %" + (f", rmse {info['rmse_mm']:.2f} mm" if info.get("rmse_mm") is not None else ""))
+                f"valid {info['valid_pct']:.1f} %"
+                + (f", rmse {info['rmse_mm']:.2f} mm" if info.get("rmse_mm") is not None else ""))
             print(f"frame {i + 1}/{n}: {msg}", flush=True)
     try:
         res = write_dataset(scene, sensor, a.out, frames=a.frames, seed=a.seed, progress=progress, stream=a.stream)
@@ -232,7 +233,8 @@ def _check_study_sensors(names) -> None:
                          f"for all of them")
     bad = [n for n in names if n not in list_sensors()]
     if bad:
-        raise UsageError(f"--sensors: unknown sensor(s) {', '.join(map(repr, bad))} (sensors: {', '.join(list_sensors())})")
+        raise UsageError(f"--sensors: unknown sensor(s) {', '.join(map(repr, bad))} "
+                         f"(sensors: {', '.join(list_sensors())})")
 
 
 def _check_study_experiments(names):
@@ -411,8 +413,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="thesis: a sensor parameter override for every preset of that sensor (repeatable; VALUE "
                          "as JSON, e.g. basler_tof.read_noise_e=15); the report lists the overrides")
     st.add_argument("--repeats", type=int, default=1, metavar="N",
-                    help="thesis: capture every configuration N times (study seeds 0, 1000, 2000, ...); tables and findings "
-                         "use the mean, and the report gives each finding's status on every repeat alone")
+                    help="thesis: capture every configuration N times (study seeds 0, 1000, 2000, ...); "
+                         "tables and findings use the mean, and the report gives each finding's status on every "
+                         "repeat alone")
     st.add_argument("--report-only", action="store_true",
                     help="thesis: rewrite figures, findings and report.html of a finished study in --out from its "
                          "results.csv, without running units")

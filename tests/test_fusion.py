@@ -145,7 +145,8 @@ def test_scaled_icp_recovers_known_similarity(pair):
     pts = organised(pair["truth"], K_FIX).reshape(-1, 3)
     pts = pts[np.isfinite(pts).all(axis=1)]
     src = pts[uniform_sample(pts, 0.03)]
-    R = Rotation.from_rotvec(np.deg2rad(4.0) * np.array([0.3, 1.0, -0.2]) / np.linalg.norm([0.3, 1.0, -0.2])).as_matrix()
+    R = Rotation.from_rotvec(np.deg2rad(4.0) * np.array([0.3, 1.0, -0.2])
+                             / np.linalg.norm([0.3, 1.0, -0.2])).as_matrix()
     t, s = np.array([0.05, -0.03, 0.12]), 0.8
     dst = s * src @ R.T + t
     al = estimate_similarity(src, dst, icp=True, icp_max_corr_m=0.2)

@@ -10,8 +10,9 @@ import pytest
 
 import simsensors as ss
 from simsensors.studies.pepper.report import PUBLISHED, pattern_checks
-from simsensors.studies.pepper.study import (METHODS, METRICS, PEPPER_DISTANCES_M, Provider, StudyConfig, find_pepper_scenes,
-                                     missing_requirements, read_csv, run_pepper_study, segment_board_depth)
+from simsensors.studies.pepper.study import (METHODS, METRICS, PEPPER_DISTANCES_M, Provider, StudyConfig,
+                                             find_pepper_scenes, missing_requirements, read_csv, run_pepper_study,
+                                             segment_board_depth)
 
 from test_fusion import K_FIX, make_fixture_pair  # noqa: E402  (fixture builder shared with the fusion tests)
 

@@ -20,8 +20,9 @@ PACKAGE = ROOT / "simsensors"
 #: which the command line loads only for the commands that use them.
 DEFERRABLE = {"cv2", "matplotlib", "open3d", "mitsuba", "drjit", "numba", "onnxruntime", "tqdm", "manifold3d",
               "trimesh", "scipy", "PIL", "simsensors._geometry_kernels", "simsensors.sensors.sgm_kernels",
-              "simsensors.sensors.filter_kernels", "simsensors.render.denoise", "simsensors.studies", "simsensors.studies.thesis",
-              "simsensors.studies.pepper", "simsensors.studies.pepper.study", "simsensors.studies.compare"}
+              "simsensors.sensors.filter_kernels", "simsensors.render.denoise", "simsensors.studies",
+              "simsensors.studies.thesis", "simsensors.studies.pepper", "simsensors.studies.pepper.study",
+              "simsensors.studies.compare"}
 
 
 def _function_level_imports():

@@ -15,7 +15,8 @@ def textured():
     try:
         get_material(name)
     except KeyError:
-        app = Appearance("diffuse", (0.5, 0.5, 0.5), texture="noise", texture_scale_m=1.0, texture_contrast=0.5)  # tile wider than the search range: no aliased matches
+        # a tile wider than the search range: no aliased matches
+        app = Appearance("diffuse", (0.5, 0.5, 0.5), texture="noise", texture_scale_m=1.0, texture_contrast=0.5)
         register_material(Material(name, visible=app, nir=app, source="test texture"))
     return name
 

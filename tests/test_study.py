@@ -15,8 +15,8 @@ import pytest
 import simsensors.sensors as sensors_pkg
 from simsensors.cli import main as cli_main
 from simsensors.studies.thesis import findings as FD
-from simsensors.studies.thesis import (EXPERIMENTS, QUICK_CONFIGS, QUICK_PRESETS, RESULT_COLUMNS, StudyConfig, discover_experiments,
-                                       read_results, run_thesis_study)
+from simsensors.studies.thesis import (EXPERIMENTS, QUICK_CONFIGS, QUICK_PRESETS, RESULT_COLUMNS, StudyConfig,
+                                       discover_experiments, read_results, run_thesis_study)
 from simsensors.sensors.ideal import IdealParams, IdealSensor
 
 SMALL = {"width": 200, "height": 150, "fov_x_deg": 60.0}
@@ -39,15 +39,18 @@ def tiny_scenes(pedal: bool = True):
          + [{"kind": "sphere", "radius_m": r, "position_m": list(c), "material": "matte_white"} for c, r in SPHERES],
          "meta": _meta("spheres", 500, artefact="sphere_holder", material="iron", sphere_set="iron")},
         {"name": "tiny_board",
-         "objects": [{"kind": "board", "size_m": [0.4, 0.3, 0.018], "position_m": [0, 0, 0.809], "material": "matte_white"}],
+         "objects": [{"kind": "board", "size_m": [0.4, 0.3, 0.018], "position_m": [0, 0, 0.809],
+                      "material": "matte_white"}],
          "meta": _meta("board", 800, material="wood",
                        roi={"centre_m": [0, 0, 0.8], "normal": [0, 0, -1], "size_m": [0.4, 0.3]})},
         {"name": "tiny_wall",
-         "objects": [{"kind": "board", "size_m": [3.0, 2.0, 0.1], "position_m": [0, 0, 1.05], "material": "matte_grey"}],
+         "objects": [{"kind": "board", "size_m": [3.0, 2.0, 0.1], "position_m": [0, 0, 1.05],
+                      "material": "matte_grey"}],
          "meta": _meta("wall", 1000, material="concrete",
                        roi={"centre_m": [0, 0, 1.0], "normal": [0, 0, -1], "size_m": [0.4, 0.3]})},
         {"name": "tiny_cuboid",
-         "objects": [{"kind": "cutout_cuboid", "pocket_m": [0.02, 0.03], "pocket_depth_m": 0.01, "position_m": [0, 0, 0.4]},
+         "objects": [{"kind": "cutout_cuboid", "pocket_m": [0.02, 0.03], "pocket_depth_m": 0.01,
+                      "position_m": [0, 0, 0.4]},
                      {"kind": "box", "size_m": [0.3, 0.3, 0.02], "position_m": [0, 0, 0.41], "material": "matte_grey"}],
          "meta": _meta("cuboid", 400, artefact="cutout_cuboid", material="pla_black", pocket="20x30")},
     ]
@@ -245,7 +248,8 @@ def test_known_perturbations_give_expected_values(perturbed, tmp_path):
     # Gaussian noise of sigma along the normal: mean |residual| = sigma * sqrt(2 / pi)
     assert values(rows, "E_f")[0] == pytest.approx(math.sqrt(2 / math.pi), rel=0.05)
     q1, med, q3 = (values(rows, m)[0] for m in ("E_f_q1", "E_f_median", "E_f_q3"))
-    assert q1 == pytest.approx(0.319, rel=0.08) and med == pytest.approx(0.674, rel=0.06) and q3 == pytest.approx(1.150, rel=0.06)
+    assert (q1 == pytest.approx(0.319, rel=0.08) and med == pytest.approx(0.674, rel=0.06)
+            and q3 == pytest.approx(1.150, rel=0.06))
     assert values(rows, "F")[0] > 5.0     # range of ~19000 normal residuals (minus 0.3 %) is > 5 sigma
     # the thesis' distance along z equals the perpendicular one on this fronto-parallel board
     assert values(rows, "E_f_z")[0] == pytest.approx(values(rows, "E_f")[0], rel=1e-3)
@@ -351,7 +355,8 @@ def test_findings_checks_report_each_status_honestly():
 def test_pedal_and_distance_checks_use_the_published_numbers():
     def pedal(n_points, e_m=2.3):
         return _rows([("d415", p, "pedal", m, v, {"pipeline": "thesis", "distance_mm": 500.0, "n_points": n_points})
-                      for p in ("high_accuracy", "high_density") for m, v in (("E_m", e_m), ("registration_fitness", 0.9))])
+                      for p in ("high_accuracy", "high_density")
+                      for m, v in (("E_m", e_m), ("registration_fitness", 0.9))])
 
     check8a = next(f for f in FD.FINDINGS if f.id == "8a").check
     o = check8a(FD.Results(pedal(4800)))
@@ -382,7 +387,8 @@ def test_findings_judge_the_thesis_configurations():
     assert o.status == FD.REPRODUCED and "ToF 3.00 mm" in o.evidence
     assert check(wide(5.0, 1.0, 2.0)).status == FD.NOT_REPRODUCED
     assert FD.THESIS_PRESETS["d415"] == tuple(QUICK_PRESETS["d415"])
-    only_default = FD.Results(_rows([("d415", "default", "cuboid", "E_p", 2.0, {"pocket": "20x20", "distance_mm": 500.0}),
+    only_default = FD.Results(_rows([("d415", "default", "cuboid", "E_p", 2.0,
+                                      {"pocket": "20x20", "distance_mm": 500.0}),
                                      ("basler_tof", "default", "cuboid", "E_p", 2.2, {"pocket": "20x20",
                                                                                        "distance_mm": 500.0})]))
     assert check(only_default).status == FD.REPRODUCED
@@ -437,15 +443,18 @@ def test_incidence_on_wood_is_judged_on_the_thesis_distance_along_z():
         return FD.Results(_rows(spec))
 
     check = next(f for f in FD.FINDINGS if f.id == "3a").check
-    assert check(board(True)).status == FD.REPRODUCED and "E_f_z(60 deg) / E_f_z(0 deg) = 3.0" in check(board(True)).evidence
+    assert (check(board(True)).status == FD.REPRODUCED
+            and "E_f_z(60 deg) / E_f_z(0 deg) = 3.0" in check(board(True)).evidence)
     assert "(perpendicular E_f: 1.5)" in check(board(True)).evidence
-    assert check(board(False)).status == FD.NOT_REPRODUCED and "E_f(60 deg) / E_f(0 deg) = 1.5" in check(board(False)).evidence
+    assert (check(board(False)).status == FD.NOT_REPRODUCED
+            and "E_f(60 deg) / E_f(0 deg) = 1.5" in check(board(False)).evidence)
 
 
 def test_trend_criteria_share_one_tolerance():
     """1b (E_r falls with distance) and 1d (no trend) use the same tolerance: max(0.5 mm, 20 % of the level)."""
     def tof(er_near, er_far):
-        return FD.Results(_rows([("basler_tof", "default", "spheres", "E_r", v, {"sphere_set": "iron", "distance_mm": d})
+        return FD.Results(_rows([("basler_tof", "default", "spheres", "E_r", v,
+                                  {"sphere_set": "iron", "distance_mm": d})
                                  for d, v in ((500.0, er_near), (800.0, er_far))]))
 
     check = next(f for f in FD.FINDINGS if f.id == "1b").check

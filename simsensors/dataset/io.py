@@ -196,7 +196,8 @@ def write_dataset(scene, sensor, out_dir, frames: int = 1, seed: int = 0, progre
     if scene.trajectory and frames > len(scene.trajectory):
         raise DatasetError(f"scene {scene.name!r} has {len(scene.trajectory)} trajectory poses, "
                            f"asked for {frames} frames")
-    manifest = {"format": FORMAT, "package_version": package_version(), "code_fingerprint": code_fingerprint(), "scene_name": scene.name,
+    manifest = {"format": FORMAT, "package_version": package_version(), "code_fingerprint": code_fingerprint(),
+                "scene_name": scene.name,
                 "scene_source": scene.source, "scene": scene.to_dict(), "truth": scene.truth,
                 "sensor": sensor.describe(), "seed": int(seed), "frame_seeds": [int(seed) + i for i in range(frames)],
                 "frames": int(frames), "stream": bool(stream), "depth_png_scale_m": DEPTH_SCALE_M,

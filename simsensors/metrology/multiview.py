@@ -460,8 +460,9 @@ def open3d_fusion(
         if p.shape[0]:
             roi_ref.append(apply_transform(T, p))
     if not roi_ref:
-        return FusionResult(pipeline, np.empty((0, 3)), poses, len(frames), int(np.count_nonzero(fitness < LOW_FITNESS)),
-                            fitness, time.perf_counter() - t0, {"note": "no ROI points"})
+        return FusionResult(pipeline, np.empty((0, 3)), poses, len(frames),
+                            int(np.count_nonzero(fitness < LOW_FITNESS)), fitness, time.perf_counter() - t0,
+                            {"note": "no ROI points"})
     allp = np.vstack(roi_ref)
     lo = np.percentile(allp, 0.5, axis=0) - TSDF_MARGIN_M
     hi = np.percentile(allp, 99.5, axis=0) + TSDF_MARGIN_M

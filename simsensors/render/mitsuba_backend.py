@@ -169,7 +169,8 @@ def _emitter_dicts(mi, emitters, band):
             continue
         kind = type(e).__name__
         if kind == "ProjectorEmitter":
-            out[f"emitter{i}"] = {"type": "projector", "to_world": mi.ScalarTransform4f((e.T_world_emitter @ CV_TO_MI).tolist()),
+            out[f"emitter{i}"] = {"type": "projector",
+                                  "to_world": mi.ScalarTransform4f((e.T_world_emitter @ CV_TO_MI).tolist()),
                                   "fov": float(e.fov_x_deg),
                                   "irradiance": _projector_texture(mi, e.pattern),
                                   "scale": float(e.intensity), "sampling_weight": float(e.sampling_weight)}
@@ -177,7 +178,8 @@ def _emitter_dicts(mi, emitters, band):
             out[f"emitter{i}"] = {"type": "point", "position": list(e.position_m),
                                   "intensity": {"type": "rgb", "value": [e.intensity_w_sr] * 3}}
         elif kind == "SpotEmitter":
-            out[f"emitter{i}"] = {"type": "spot", "to_world": mi.ScalarTransform4f((e.T_world_emitter @ CV_TO_MI).tolist()),
+            out[f"emitter{i}"] = {"type": "spot",
+                                  "to_world": mi.ScalarTransform4f((e.T_world_emitter @ CV_TO_MI).tolist()),
                                   "cutoff_angle": float(e.cutoff_deg), "beam_width": float(e.beam_width_deg),
                                   "intensity": {"type": "rgb", "value": [e.intensity_w_sr] * 3}}
         else:

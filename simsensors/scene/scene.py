@@ -142,4 +142,5 @@ class Scene:
 def _light_dict(light) -> dict:
     """A light as its scene-file table: the kind and the fields that kind uses (the loader refuses others)."""
     d = dataclasses.asdict(light)
-    return {"kind": d["kind"], **{k: (list(d[k]) if isinstance(d[k], tuple) else d[k]) for k in LIGHT_FIELDS[d["kind"]]}}
+    return {"kind": d["kind"],
+            **{k: (list(d[k]) if isinstance(d[k], tuple) else d[k]) for k in LIGHT_FIELDS[d["kind"]]}}

@@ -123,10 +123,11 @@ def _room(floor_drop: float, back_z: float) -> list:
              "material": "floor"},
             {"kind": "box", "size_m": [2 * half_w, 0.02, depth], "position_m": [0.0, top - 0.01, mid_z],
              "material": "wall_paint"},
-            {"kind": "box", "size_m": [2 * half_w, ceil, 0.1], "position_m": [0.0, floor_drop - ceil / 2, back_z + 0.05],
-             "material": "wall_paint"}]
-    room += [{"kind": "box", "size_m": [0.1, ceil, depth], "position_m": [sx * (half_w + 0.05), floor_drop - ceil / 2, mid_z],
-              "material": "wall_paint"} for sx in (-1.0, 1.0)]
+            {"kind": "box", "size_m": [2 * half_w, ceil, 0.1],
+             "position_m": [0.0, floor_drop - ceil / 2, back_z + 0.05], "material": "wall_paint"}]
+    room += [{"kind": "box", "size_m": [0.1, ceil, depth],
+              "position_m": [sx * (half_w + 0.05), floor_drop - ceil / 2, mid_z], "material": "wall_paint"}
+             for sx in (-1.0, 1.0)]
     return room
 
 

@@ -38,9 +38,9 @@ Constants and their sources
   the matched windows as ``255 * (1 - c) <= threshold`` (estimate of the scale). The LR threshold is the
   allowed |d_LR(x) - d_RL(x - d)| in disparity px (same page).
 * Config defaults (depthai-shared ``include/depthai-shared/datatype/RawStereoDepthConfig.hpp``; two stored
-  versions, one from before and one from after the post-processing filters were added, agree): ``AlgorithmControl`` enableLeftRightCheck
-  true, leftRightCheckThreshold 10, enableExtended false (96 levels, 0..95), enableSubpixel **false**,
-  subpixelFractionalBits 3 (valid 3..5), depthUnit MILLIMETER, depthAlign RECTIFIED_RIGHT;
+  versions, one from before and one from after the post-processing filters were added, agree): ``AlgorithmControl``
+  enableLeftRightCheck true, leftRightCheckThreshold 10, enableExtended false (96 levels, 0..95), enableSubpixel
+  **false**, subpixelFractionalBits 3 (valid 3..5), depthUnit MILLIMETER, depthAlign RECTIFIED_RIGHT;
   ``CostMatching.confidenceThreshold`` 245; ``PostProcessing.median`` KERNEL_5x5 ("supported only for 3
   fractional bits": no median with 4 or 5 bits, ``effective_median_kernel``); spatial filter (off unless
   enabled) alpha 0.5, delta 0 = auto = 3 disparity levels ("3 * number of subpixel levels" with sub-pixel),
@@ -84,8 +84,8 @@ Constants and their sources
   parabola sub-pixel on the aggregated cost, confidence = ZNCC of the matched windows (DepthAI does not
   document its confidence formula). Measured (oak_units in docs/probes.md, 6 cuboid shots x 2 presets, 8 spp):
   the adaptive penalties keep the cuboid top (pocket points in 10 of 12 shots, shared engine 5 of 12) but then measure
-  the 10 mm pocket at 7-10 mm in 8 of 12 (shared: 9-19 mm in 5 of 12): the device link makes the pocket *more* separable, so it is
-  opt-in until the cuboid scene (pocket depth unknown in the source, REFERENCE 1.3) is settled.
+  the 10 mm pocket at 7-10 mm in 8 of 12 (shared: 9-19 mm in 5 of 12): the device link makes the pocket *more*
+  separable, so it is opt-in until the cuboid scene (pocket depth unknown in the source, REFERENCE 1.3) is settled.
 * Sub-pixel (``subpixel``, default off as in DepthAI; ``subpixel_fractional_bits`` 3 when on): with sub-pixel
   off the matcher's winner is output as an integer and the filters work in whole levels. Measured
   (oak_units in docs/probes.md, high density, seed 0, 8 spp; on -> off): board 0 deg at 2 m E_f 7.1 -> 0.0 mm (one

@@ -18,16 +18,16 @@ Physical chain and which observed effect comes from which link
   on the board and the wooden spheres the dots carry a halo and lose contrast, most where a pixel is small
   on the surface (near). Measured on the study board at 0 deg, high accuracy, seed 0, central half
   (``d415_subsurface_probe`` in docs/probes.md, mu_s' 5.5 /mm): depth sd 0.40 -> 0.48 mm
-  at 0.5 m, 1.06 -> 1.15 mm at 1 m (stop 6, mu_s' 2 /mm: 0.70 and 1.49 mm). Concrete and paint are left opaque: in the full study the D415's E_f on the wall is 0.71 of
-  that on the board at mu_s' 5.5 /mm (stop 7; 0.60 at mu_s' 2 /mm, 0.75 with wood opaque, 0.57 with the
-  stop-5 coefficients), REFERENCE 4.2 item 4 (needs <= 0.67).
+  at 0.5 m, 1.06 -> 1.15 mm at 1 m (stop 6, mu_s' 2 /mm: 0.70 and 1.49 mm). Concrete and paint are left opaque: in the
+  full study the D415's E_f on the wall is 0.71 of that on the board at mu_s' 5.5 /mm (stop 7; 0.60 at mu_s' 2 /mm, 0.75
+  with wood opaque, 0.57 with the stop-5 coefficients), REFERENCE 4.2 item 4 (needs <= 0.67).
 * **Imager.** Two NIR images (1280 x 720; the OV2740's rolling shutter is not modelled, the scenes are
   static): exposure (auto exposure on the mean intensity), gain, shot and read noise, saturation, 10-bit
   quantisation, lens blur. The projector is a laser, so each imager also sees its own speckle on the dots
   (:func:`~simsensors.sensors.stereo.laser_speckle`, grain about the PSF, contrast ``speckle_contrast``),
-  fixed over the frames of a static scene. Image noise and speckle become disparity noise, hence depth noise growing with z^2 and more flat-form distortion
-  with distance. The speckle contrast (0.15) is calibrated so that the converged render meets Intel's
-  subpixel RMS of about 0.08 px (tools/d415_subpixel_rms.py; 0.039 px without speckle).
+  fixed over the frames of a static scene. Image noise and speckle become disparity noise, hence depth noise growing
+  with z^2 and more flat-form distortion with distance. The speckle contrast (0.15) is calibrated so that the converged
+  render meets Intel's subpixel RMS of about 0.08 px (tools/d415_subpixel_rms.py; 0.039 px without speckle).
 * **Rendering the pair.** A real pixel integrates the dot light over its area; the renderer estimates that
   integral from 4 samples per pixel (multi-jittered), and whatever it misses is image noise independent
   between the two imagers. Two terms were far above the device's own noise until stop 3: the light
@@ -71,9 +71,9 @@ Physical chain and which observed effect comes from which link
   the brighter holder: edge fattening), removed by the RANSAC band; (2) the cap: the spatial filter's
   one-sided average at the cap's edge pulls the outer ring nearer and its centre slightly farther
   (+0.26 mm on the radius even on the exact disparity, more on measured ones: on the wood set, one
-  seed, high-accuracy, E_r 1.44 mm without it and 3.02 mm with it at 0.8 m); (3) on iron the metal has no diffuse part, so the spheres carry only
-  1-4 specular glints (virtual images behind the surface) and SGM propagation or the background fills
-  the rest: with the SGBM cost, at 0.8 m one iron sphere of five was read mostly as holder, which drove
+  seed, high-accuracy, E_r 1.44 mm without it and 3.02 mm with it at 0.8 m); (3) on iron the metal has no diffuse part,
+  so the spheres carry only 1-4 specular glints (virtual images behind the surface) and SGM propagation or the
+  background fills the rest: with the SGBM cost, at 0.8 m one iron sphere of five was read mostly as holder, which drove
   E_s there; the census cost reads the dim dots on the metal despite the brightness difference.
   The invalid band at the left edge (no overlap) and min-Z emerge from the disparity search range.
 * **Closer than min-Z** (e.g. the near half of a 60 deg board at 500 mm, z 0.15-0.44 m): the true match

@@ -301,7 +301,8 @@ def _html(cmp: StudyComparison, labels, most: int) -> str:
         tr = "<tr class='changed'>" if f["changed"] else "<tr>"
         sa, sb = f["status_base"] or "-", f["status_other"] or "-"
         out.append(f"{tr}<td>{_e(f['id'])}</td><td>{_e(f['claim'])}<div class='small'>{_e(f['criterion'])}</div>"
-                   f"</td><td class='{_CSS_CLASS.get(sa, '')}'>{_e(sa)}</td><td class='{_CSS_CLASS.get(sb, '')}'>{_e(sb)}</td>"
+                   f"</td><td class='{_CSS_CLASS.get(sa, '')}'>{_e(sa)}</td>"
+                   f"<td class='{_CSS_CLASS.get(sb, '')}'>{_e(sb)}</td>"
                    f"<td class='small'>{_e(f['evidence_base'])}</td><td class='small'>{_e(f['evidence_other'])}</td>"
                    "</tr>")
     out.append("</table>")

@@ -46,7 +46,8 @@ def test_icp_refuses_a_non_rigid_init_and_non_unit_normals():
     with pytest.raises(ValueError, match="non-finite"):
         registration.icp(pc, pts, "point_to_point")
     with pytest.raises(ValueError, match="init must be finite, got 1 NaN"):
-        registration.icp(pts, pts, "point_to_point", init=np.where(np.eye(4) == 1, np.eye(4), 0) + np.diag([np.nan, 0, 0, 0]))
+        registration.icp(pts, pts, "point_to_point",
+                         init=np.where(np.eye(4) == 1, np.eye(4), 0) + np.diag([np.nan, 0, 0, 0]))
     nan_normals = np.tile([0.0, 0.0, 1.0], (len(pts), 1))
     nan_normals[3] = np.nan
     with pytest.raises(ValueError, match="normals must be finite: 1 of"):

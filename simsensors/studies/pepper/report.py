@@ -93,7 +93,8 @@ def pattern_checks(table: dict, distances) -> list[dict]:
     add("FusionV1 inherits the monocular scale error",
         "FusionV1 distance RMSE within 10 % of the monocular one at every distance",
         [(d, abs(v("fusion_v1", "distance_rmse_mm", d) / v("monocular", "distance_rmse_mm", d) - 1) <= 0.10,
-          f"V1 {format_number(v('fusion_v1', 'distance_rmse_mm', d))} vs mono {format_number(v('monocular', 'distance_rmse_mm', d))} mm")
+          f"V1 {format_number(v('fusion_v1', 'distance_rmse_mm', d))} "
+          f"vs mono {format_number(v('monocular', 'distance_rmse_mm', d))} mm")
          for d in distances])
     add("FusionV1 has low density", "FusionV1 density < 50 % at every distance",
         [(d, v("fusion_v1", "density_pct", d) < 50.0, f"{format_number(v('fusion_v1', 'density_pct', d))} %")
@@ -308,7 +309,8 @@ def _inputs_html(input_rows) -> str:
         for d in ds:
             cells = [f"<td>{format_number(idx.get((sensors[0], 'monocular', metric, d)))}</td>"]
             for s in sensors:
-                cells += [f"<td>{format_number(idx.get((s, m, metric, d)))}</td>" for m in ("depth", "fusion_v1", "fusion_v2")]
+                cells += [f"<td>{format_number(idx.get((s, m, metric, d)))}</td>"
+                          for m in ("depth", "fusion_v1", "fusion_v2")]
             body.append(f"<tr><td>{d:.1f}</td>{''.join(cells)}</tr>")
         out.append(f"<h4>{html.escape(METRIC_LABELS[metric])}</h4><table>{head}{''.join(body)}</table>")
     return "".join(out)
@@ -322,8 +324,8 @@ def _sweep_html(sweep_rows) -> str:
            "<th>RMSE to true plane (mm)</th><th>density (%)</th><th>monocular share (%)</th></tr>"]
     for p, lines in means.items():
         for val, pl, dist, dens, share in lines:
-            out.append(f"<tr><td class='l'>{html.escape(p)}</td><td>{val:g}</td><td>{format_number(pl)}</td><td>{format_number(dist)}</td>"
-                       f"<td>{format_number(dens)}</td><td>{format_number(share)}</td></tr>")
+            out.append(f"<tr><td class='l'>{html.escape(p)}</td><td>{val:g}</td><td>{format_number(pl)}</td>"
+                       f"<td>{format_number(dist)}</td><td>{format_number(dens)}</td><td>{format_number(share)}</td></tr>")
     out.append("</table><p class='small'>Means over the distances of the run; one parameter varied at a time, "
                "the others at their defaults; per-distance values in <code>sweep.csv</code>.</p>")
     return "".join(out)
@@ -370,10 +372,14 @@ def write_report(out, rows, input_rows=(), sweep_rows=(), pairs=None, run_info=N
         sh = info.get("v2_source_share_board", {})
         tm = info.get("timings_s", {})
         detail_rows.append(
-            f"<tr><td>{key}</td><td>{format_number(al.get('scale'), 4)}</td><td>{format_number(1e3 * np.linalg.norm(al.get('t_m', [np.nan] * 3)))}</td>"
-            f"<td>{format_number(1e3 * al.get('pair_rmse_m', np.nan))}</td><td>{al.get('n_inliers', '-')}/{al.get('n_pairs', '-')}</td>"
-            f"<td>{format_number(100 * sh.get('monocular', np.nan))}</td><td>{format_number(100 * sh.get('depth', np.nan))}</td>"
-            f"<td>{format_number(100 * sh.get('none', np.nan))}</td><td>{format_number(info.get('v1_median_ratio'), 3)}</td>"
+            f"<tr><td>{key}</td><td>{format_number(al.get('scale'), 4)}</td>"
+            f"<td>{format_number(1e3 * np.linalg.norm(al.get('t_m', [np.nan] * 3)))}</td>"
+            f"<td>{format_number(1e3 * al.get('pair_rmse_m', np.nan))}</td>"
+            f"<td>{al.get('n_inliers', '-')}/{al.get('n_pairs', '-')}</td>"
+            f"<td>{format_number(100 * sh.get('monocular', np.nan))}</td>"
+            f"<td>{format_number(100 * sh.get('depth', np.nan))}</td>"
+            f"<td>{format_number(100 * sh.get('none', np.nan))}</td>"
+            f"<td>{format_number(info.get('v1_median_ratio'), 3)}</td>"
             f"<td>{format_number(tm.get('total'), 2)}</td></tr>")
     details = ("<table><tr><th>distance (m)</th><th>similarity scale</th><th>|t| (mm)</th><th>pair RMSE (mm)</th>"
                "<th>pairs kept</th><th>board from mono (%)</th><th>from Pepper (%)</th><th>empty (%)</th>"
@@ -388,8 +394,10 @@ def write_report(out, rows, input_rows=(), sweep_rows=(), pairs=None, run_info=N
         "<h1>Pepper whiteboard study: simulated against published</h1>",
         f"<p class='small'>Depth sensor <code>{html.escape(str(cfg.get('depth_sensor', '')))}</code>, monocular "
         f"<code>{html.escape(str(cfg.get('mono_sensor', '')))}</code>, seed {cfg.get('seed', '')}, board segmentation "
-        f"<code>{html.escape(str(cfg.get('segmentation', '')))}</code>, {'quick run, ' if run_info.get('quick') else ''}"
-        f"{len(distances)} distance(s), {format_number(run_info.get('elapsed_s'), 0)} s. Published values: Bauer et al. 2019, "
+        f"<code>{html.escape(str(cfg.get('segmentation', '')))}</code>, "
+        f"{'quick run, ' if run_info.get('quick') else ''}"
+        f"{len(distances)} distance(s), {format_number(run_info.get('elapsed_s'), 0)} s. "
+        "Published values: Bauer et al. 2019, "
         "IEEE Access 7, tables 1-3 (REFERENCE.md 4.1). All measures on the board pixels of the 640 x 480 colour "
         "grid.</p>",
         _sensor_notes(run_info.get("sensors", {})),

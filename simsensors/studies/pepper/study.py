@@ -212,8 +212,8 @@ def segment_board_depth(depth_m, intrinsics, seed_uv, *, threshold_m: float = 0.
     pixel whose point lies within ``max(threshold_m, 3 robust sigmas of the window's residuals)`` of it
     is a candidate; the candidates are joined across the gaps of a sparse map by a 5 x 5 closing, and the
     connected region that contains the seed, eroded by ``erode_px`` (as a manual selection keeps off the
-    outline, where a sparse or blurred map mixes board and background), is the board. Use it on a dense, smooth map (the study uses
-    the FusionV2 map). A board mounted almost flush with a wall (a step under the threshold) merges with
+    outline, where a sparse or blurred map mixes board and background), is the board. Use it on a dense, smooth map (the
+    study uses the FusionV2 map). A board mounted almost flush with a wall (a step under the threshold) merges with
     the wall, and a strongly rippled map breaks up: the truth mask is the study's default for that reason.
 
     Parameters

@@ -1,4 +1,5 @@
-"""The simulated thesis study (an application of the library): every experiment, for every sensor and preset, measured and reported.
+"""The simulated thesis study (an application of the library): every experiment, for every sensor and preset,
+measured and reported.
 
 ``simsensors study thesis [--quick] [--sensors ...] [--jobs N] --out DIR`` calls
 :func:`run_thesis_study`. The runner

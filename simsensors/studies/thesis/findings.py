@@ -191,7 +191,8 @@ def _check_tof_flattest(res: Results) -> Outcome:
 
 
 def _check_d415_flat_distance(res: Results) -> Outcome:
-    cfgs = [c for c in res.configs(D415) if res.select(experiment="board", sensor=D415, preset=c[1], angle_deg=0.0).rows]
+    cfgs = [c for c in res.configs(D415)
+            if res.select(experiment="board", sensor=D415, preset=c[1], angle_deg=0.0).rows]
     if not cfgs:
         return Outcome.na("no D415 board results at 0 deg")
     tof = res.by_distance("E_f", experiment="board", sensor=TOF, angle_deg=0.0)
@@ -333,7 +334,8 @@ def _check_all_fine_near(res: Results) -> Outcome:
         n_tot += 1
         ok = abs(byd[d0]) <= FINE_DISTANCE_SHARE * d0
         n_ok += int(ok)
-        parts.append(f"{s}: E_d_vs_truth {_fmt(byd[d0])} (E_d {_fmt(_ed_thesis(res, 'board', s, angle_deg=0.0).get(d0))}) at {int(d0)} mm")
+        parts.append(f"{s}: E_d_vs_truth {_fmt(byd[d0])} "
+                     f"(E_d {_fmt(_ed_thesis(res, 'board', s, angle_deg=0.0).get(d0))}) at {int(d0)} mm")
     if not n_tot:
         return Outcome.na("no board distance results at 0 deg for the thesis sensors")
     return Outcome(_status(n_ok, n_tot), "; ".join(parts), {})
@@ -368,7 +370,8 @@ def _check_tof_over_angle(res: Results) -> Outcome:
     ev = (f"ToF overestimation (-E_d_vs_truth) at {int(dmax)} mm: {_fmt(over60)} at 60 deg vs {_fmt(over0)} at 0 deg; "
           f"thesis-definition E_d at 60 deg {_fmt(thesis_e)} "
           f"(published about +{PUBLISHED_TOF_OVER_MM:.0f} mm overestimation at 60 deg, 3 m"
-          + (f"; the ideal sensor's E_d there is {_fmt(ideal)}, the perspective weighting of a tilted plane" if _finite(ideal) else "")
+          + (f"; the ideal sensor's E_d there is {_fmt(ideal)}, the perspective weighting of a tilted plane"
+             if _finite(ideal) else "")
           + ")")
     return Outcome(st, ev, {"over60_mm": over60, "over0_mm": over0})
 
@@ -382,7 +385,8 @@ def _check_d415_accurate(res: Results) -> Outcome:
     share = sum(ok) / len(ok)
     st = REPRODUCED if share == 1.0 else (PARTLY if share >= 0.8 else NOT_REPRODUCED)
     ev = (f"{sum(ok)} of {len(ok)} D415 board shots within {100 * FINE_DISTANCE_SHARE:.0f} % of the distance; worst "
-          f"E_d_vs_truth {_fmt(worst['value'])} at {int(worst['distance_mm'])} mm, {worst['angle_deg']:.0f} deg ({worst['preset']})")
+          f"E_d_vs_truth {_fmt(worst['value'])} at {int(worst['distance_mm'])} mm, {worst['angle_deg']:.0f} deg "
+          f"({worst['preset']})")
     return Outcome(st, ev, {"share_ok": share})
 
 
@@ -426,7 +430,8 @@ def _check_wall_distance(res: Results) -> Outcome:
         return Outcome.na("needs ToF or D415 wall E_d at 0/30 and at 60 deg")
     ideal = res.select(experiment="wall", sensor=REFERENCE_SENSOR, metric="E_d", angle_deg=60.0)
     iv = [abs(r["value"]) / r["distance_mm"] for r in ideal.rows if _finite(r["value"])]
-    note = f"; ideal sensor's thesis-definition |E_d|/d at 60 deg: {100 * np.mean(iv):.2f} %, the perspective part" if iv else ""
+    note = (f"; ideal sensor's thesis-definition |E_d|/d at 60 deg: {100 * np.mean(iv):.2f} %, the perspective part"
+            if iv else "")
     return Outcome(_status(n_ok, n_tot), "; ".join(parts) + note, {})
 
 
@@ -438,7 +443,8 @@ def _check_oak_wall_distance(res: Results) -> Outcome:
     share = float(np.mean([abs(r["value"]) / r["distance_mm"] for r in rows]))
     lo, hi = OAK_WALL_SHARE
     st = REPRODUCED if lo <= share <= hi else (PARTLY if share >= lo / 2 else NOT_REPRODUCED)
-    ev = f"OAK-D-Lite mean |E_d_vs_truth| / d at 2-3 m on the wall: {100 * share:.1f} % (published 10-25 %) over {len(rows)} shots"
+    ev = (f"OAK-D-Lite mean |E_d_vs_truth| / d at 2-3 m on the wall: {100 * share:.1f} % (published 10-25 %) "
+          f"over {len(rows)} shots")
     return Outcome(st, ev, {"share": share})
 
 
@@ -449,8 +455,10 @@ def _check_oak_pocket(res: Results) -> Outcome:
     unresolved = sum(not _resolved(s) for s in shots.values())
     share = unresolved / len(shots)
     st = REPRODUCED if share >= 0.75 else (PARTLY if share >= 0.25 else NOT_REPRODUCED)
-    depths = [s["pocket_depth"]["value"] for s in shots.values() if "pocket_depth" in s and _finite(s["pocket_depth"]["value"])]
-    ev = (f"pocket not separated (measured depth outside {100 * POCKET_DEPTH_BAND[0]:.0f}-{100 * POCKET_DEPTH_BAND[1]:.0f} % "
+    depths = [s["pocket_depth"]["value"] for s in shots.values()
+              if "pocket_depth" in s and _finite(s["pocket_depth"]["value"])]
+    ev = (f"pocket not separated (measured depth outside "
+          f"{100 * POCKET_DEPTH_BAND[0]:.0f}-{100 * POCKET_DEPTH_BAND[1]:.0f} % "
           f"of true, or no pocket points) in "
           f"{unresolved} of {len(shots)} OAK-D-Lite shots; "
           + (f"measured depths {', '.join(f'{d:.1f}' for d in depths)} mm" if depths
@@ -545,7 +553,8 @@ def _check_d415_pedal(res: Results) -> Outcome:
         npts = [r["n_points"] for r in sel.select(metric="E_m").rows
                 if _finite(r["value"]) and _finite(r["n_points"])]
         n = int(round(float(np.mean(npts)))) if npts else None
-        n_ok_pts = _finite(n) and PUBLISHED_PEDAL_POINTS / SAME_ORDER_FACTOR <= n <= PUBLISHED_PEDAL_POINTS * SAME_ORDER_FACTOR
+        n_ok_pts = (_finite(n)
+                    and PUBLISHED_PEDAL_POINTS / SAME_ORDER_FACTOR <= n <= PUBLISHED_PEDAL_POINTS * SAME_ORDER_FACTOR)
         ok = lo <= e <= hi and (not _finite(fit) or fit >= 0.5) and n_ok_pts
         n_ok += int(ok)
         parts.append(f"{label(D415, p)}: E_m {_fmt(e)} with {n} points (fitness "
@@ -583,7 +592,8 @@ def _check_decisions(res: Results) -> Outcome:
     shape_best = g["summary"].get("shape")
     if not dist_best and not shape_best:
         return Outcome.na("no thesis-sensor results to derive the decision guidance from")
-    ok = int(dist_best is not None and dist_best.startswith(D415)) + int(shape_best is not None and shape_best.startswith(D415))
+    ok = (int(dist_best is not None and dist_best.startswith(D415))
+          + int(shape_best is not None and shape_best.startswith(D415)))
     ev = (f"derived overall choice among the thesis' cameras for distance measurement: {dist_best or 'n/a'}; for shape "
           f"measurement: {shape_best or 'n/a'} (the thesis recommends the active stereo D415 for both, the ToF for "
           f"structural detail on matte parts, the passive OAK-D-Lite only for rough depth of textured scenes)")
@@ -641,20 +651,24 @@ FINDINGS: tuple = (
     Finding("5e", 5, "Board distance: OAK-D-Lite slightly underestimates at angle and distance",
             "E_d_vs_truth > 0 and <= 10 % of d at >= 30 deg and >= 1.5 m", _check_oak_under),
     Finding("6a", 6, "Wall distance: ToF and D415 good at 0 and 30 deg, worse at 60 deg",
-            f"|E_d_vs_truth| <= {100 * FINE_DISTANCE_SHARE:.0f} % of d at 0/30 deg; mean |E_d_vs_truth|/d larger at 60 deg",
+            f"|E_d_vs_truth| <= {100 * FINE_DISTANCE_SHARE:.0f} % of d at 0/30 deg; "
+            "mean |E_d_vs_truth|/d larger at 60 deg",
             _check_wall_distance),
     Finding("6b", 6, "Wall distance: OAK-D-Lite systematic error of 10-25 % of the distance at 2-3 m",
             "mean |E_d_vs_truth| / d at 2-3 m within 10-25 % (partly: >= 5 %)", _check_oak_wall_distance),
     Finding("7a", 7, "Cut-outs: OAK-D-Lite cannot separate the pocket from the top face (uniform black PLA)",
-            f"measured pocket depth outside {100 * POCKET_DEPTH_BAND[0]:.0f}-{100 * POCKET_DEPTH_BAND[1]:.0f} % of the true "
+            f"measured pocket depth outside {100 * POCKET_DEPTH_BAND[0]:.0f}-{100 * POCKET_DEPTH_BAND[1]:.0f} % "
+            "of the true "
             "depth (or no pocket points) in >= 75 % of the shots (partly: >= 25 %)",
             _check_oak_pocket),
     Finding("7b", 7, "Cut-outs: ToF resolves narrow pockets",
-            f"ToF's measured depth within {100 * POCKET_DEPTH_BAND[0]:.0f}-{100 * POCKET_DEPTH_BAND[1]:.0f} % of the true "
+            f"ToF's measured depth within {100 * POCKET_DEPTH_BAND[0]:.0f}-{100 * POCKET_DEPTH_BAND[1]:.0f} % "
+            "of the true "
             "depth on every 10 mm wide pocket (partly: on some)",
             _check_tof_narrow),
     Finding("7c", 7, "Cut-outs: D415 cannot scan very narrow cuts (pattern density)",
-            "on 10 mm wide pockets the D415 leaves the pocket unresolved or has E_p >= 1.5 x ToF's", _check_d415_narrow),
+            "on 10 mm wide pockets the D415 leaves the pocket unresolved or has E_p >= 1.5 x ToF's",
+            _check_d415_narrow),
     Finding("7d", 7, "Cut-outs: on wider pockets ToF and D415 are similar",
             "mean E_p on pockets >= 20 mm wide differ by <= max(0.5 mm, 50 % of the larger), i.e. neither is clearly "
             f"worse ({NOISY_FACTOR} x the other)", _check_wide_similar),

@@ -70,14 +70,16 @@ def decision_guidance(results, sensors=None) -> dict:
             if not dd:
                 continue
             for ang, angs in (("facing (0-30 deg)", (0.0, 30.0)), ("oblique (60 deg)", (60.0,))):
-                rk = _rank(res, DIST_METRIC, absolute=True, min_valid=0.5, sensors=sensors, experiment=exp, distance_mm=dd, angle_deg=angs)
+                rk = _rank(res, DIST_METRIC, absolute=True, min_valid=0.5, sensors=sensors, experiment=exp,
+                           distance_mm=dd, angle_deg=angs)
                 add(dist, "distance", f"{surface}, {band}, {ang}", "|E_d_vs_truth| (mm)", rk)
     add(shape, "shape", "shiny metal spheres", "E_r + E_s (mm)",
         _combine(res, ("E_r", "E_s"), sensors, experiment="spheres", sphere_set=METAL_SETS))
     add(shape, "shape", "matte wooden spheres", "E_r + E_s (mm)",
         _combine(res, ("E_r", "E_s"), sensors, experiment="spheres", sphere_set=WOOD_SETS))
     add(shape, "shape", "flat surfaces up to 1.5 m", "E_f (mm)",
-        _rank(res, "E_f", sensors=sensors, experiment=("board", "wall"), distance_mm=lambda d: _finite(d) and d <= 1500))
+        _rank(res, "E_f", sensors=sensors, experiment=("board", "wall"),
+              distance_mm=lambda d: _finite(d) and d <= 1500))
     add(shape, "shape", "flat surfaces beyond 1.5 m", "E_f (mm)",
         _rank(res, "E_f", sensors=sensors, experiment=("board", "wall"), distance_mm=lambda d: _finite(d) and d > 1500))
     add(shape, "shape", "narrow concave details (10 mm)", "E_p (mm)", _rank_pocket(res, _narrow, sensors))

@@ -141,7 +141,8 @@ def measure_spheres(unit, scene, sensor, config, rng):
             continue
         thr = max(0.0015, 0.1 * radius)
         try:
-            fit = fit_sphere_ransac(pts, thr, SPHERE_RANSAC_ITERATIONS, rng, radius_range_m=(0.5 * radius, 2.0 * radius))
+            fit = fit_sphere_ransac(pts, thr, SPHERE_RANSAC_ITERATIONS, rng,
+                                    radius_range_m=(0.5 * radius, 2.0 * radius))
         except ValueError as e:
             failures += 1
             d["fit"] = f"RANSAC failed: {e}"

@@ -196,7 +196,8 @@ def _bxp_panels(res, style, exp, fig_dir):
         return None
     cfgs = _configs(res, experiment=exp, metric="E_f_median")
     dists = [d for d in res.unique("distance_mm", experiment=exp) if finite(d)]
-    fig, axes = plt.subplots(len(angles), 1, figsize=(max(7.0, 1.1 * len(dists) * max(1, len(cfgs)) * 0.45), 3.0 * len(angles)),
+    fig, axes = plt.subplots(len(angles), 1,
+                             figsize=(max(7.0, 1.1 * len(dists) * max(1, len(cfgs)) * 0.45), 3.0 * len(angles)),
                              squeeze=False)
     width = 0.8 / max(1, len(cfgs))
     for ax, a in zip(axes[:, 0], angles):
@@ -221,7 +222,8 @@ def _bxp_panels(res, style, exp, fig_dir):
         ax.set_xticklabels([str(int(d)) for d in dists])
         ax.set_xlabel("distance (mm)")
         ax.set_ylabel("|distance to plane| (mm)")
-        ax.set_title(f"{exp}, {a:.0f} deg: point-to-plane distances (box 25-75 %, whiskers 5-95 %, x = E_f)", fontsize=9)
+        ax.set_title(f"{exp}, {a:.0f} deg: point-to-plane distances (box 25-75 %, whiskers 5-95 %, x = E_f)",
+                     fontsize=9)
         ax.set_yscale("log")
         ax.grid(alpha=0.3, axis="y")
     _legend(fig, axes)
@@ -250,9 +252,10 @@ def fig_plane(res, style, parts, fig_dir, exp):
              f"Sensor distance bias on the {what}: mean true minus measured z over the ROI points.", False),
             ("valid_share", "valid share of the ROI", f"{exp}_points.png",
              f"Share of the {what}'s ROI with valid depth (thesis figs. 5.5 / 5.7 count points).", False),
-            ("F", "F (mm)", f"{exp}_F.png", f"ISO-style flatness F (range of residuals to the LSQ plane) on the {what}.",
-             True)):
-        f = _line_panels(res, style, exp, metric, "angle_deg", angles, exp + ", {:.0f} deg", yl, name, fig_dir, logy=logy)
+            ("F", "F (mm)", f"{exp}_F.png",
+             f"ISO-style flatness F (range of residuals to the LSQ plane) on the {what}.", True)):
+        f = _line_panels(res, style, exp, metric, "angle_deg", angles, exp + ", {:.0f} deg", yl, name, fig_dir,
+                         logy=logy)
         if f:
             out.append((f, cap))
     sv = _side_view(res, style, parts, fig_dir, exp)
@@ -267,7 +270,8 @@ def _side_view(res, style, parts, fig_dir, exp):
     if not rows:
         return None
     configs = {(r["distance_mm"], r["angle_deg"]) for r in rows}
-    pick = next((c for c in ((1500.0, 30.0), (3000.0, 60.0), (1000.0, 30.0)) if c in configs), sorted(configs)[len(configs) // 2])
+    pick = next((c for c in ((1500.0, 30.0), (3000.0, 60.0), (1000.0, 30.0)) if c in configs),
+                sorted(configs)[len(configs) // 2])
     sel = [r for r in rows if (r["distance_mm"], r["angle_deg"]) == pick]
     fig, ax = plt.subplots(figsize=(7.0, 4.0))
     drawn_truth = False
@@ -304,7 +308,8 @@ def fig_cuboid(res, style, parts, fig_dir):
         return []
     out = []
     pockets = res.unique("pocket", experiment="cuboid")
-    f = _line_panels(res, style, "cuboid", "E_p", "pocket", pockets, "pocket {} mm", "E_p (mm)", "cuboid_Ep.png", fig_dir)
+    f = _line_panels(res, style, "cuboid", "E_p", "pocket", pockets, "pocket {} mm", "E_p (mm)", "cuboid_Ep.png",
+                     fig_dir)
     if f:
         out.append((f, "Concave profile error E_p against distance, per pocket (thesis fig. 5.8); a missing point: "
                        "no scan point inside the pocket."))
@@ -427,7 +432,8 @@ def fig_pedal(res, style, parts, fig_dir):
             o = np.argsort(-p[:, 2])
             sc = ax.scatter(p[o, 0], p[o, 1], c=np.clip(e[o], 0, 5), s=1.0, cmap="viridis", vmin=0, vmax=5)
             ax.set_aspect("equal")
-            ax.set_title(f"{label(r['sensor'], r['preset'])}\n{r['n_points']} points, E_m {r['value']:.2f} mm", fontsize=8)
+            ax.set_title(f"{label(r['sensor'], r['preset'])}\n{r['n_points']} points, E_m {r['value']:.2f} mm",
+                         fontsize=8)
             ax.set_xticks([])
             ax.set_yticks([])
         for ax in axes.ravel()[n:]:
@@ -435,7 +441,8 @@ def fig_pedal(res, style, parts, fig_dir):
         if sc is not None:
             fig.colorbar(sc, ax=axes.ravel().tolist(), shrink=0.8, label="error (mm)")
         out.append((_save(fig, fig_dir, "pedal_scan.png"),
-                    "Fused pedal scans (thesis pipeline), seen from above, coloured by point error (thesis fig. 4.21)."))
+                    "Fused pedal scans (thesis pipeline), seen from above, coloured by point error "
+                    "(thesis fig. 4.21)."))
     return out
 
 
@@ -592,9 +599,11 @@ def _guidance_html(g: dict) -> str:
 
 
 _CSS = """
-body{font-family:system-ui,Segoe UI,Helvetica,Arial,sans-serif;margin:24px auto;max-width:1200px;color:#222;line-height:1.4}
+body{font-family:system-ui,Segoe UI,Helvetica,Arial,sans-serif;margin:24px auto;max-width:1200px;color:#222;\
+line-height:1.4}
 h1{font-size:1.6em}h2{border-bottom:1px solid #ccc;padding-bottom:3px;margin-top:2em}
-table{border-collapse:collapse;margin:8px 0}td,th{border:1px solid #ccc;padding:3px 6px;font-size:.85em;vertical-align:top}
+table{border-collapse:collapse;margin:8px 0}td,th{border:1px solid #ccc;padding:3px 6px;font-size:.85em;\
+vertical-align:top}
 th{background:#f3f3f3;text-align:left}table.data td{text-align:right}
 .ok{background:#d8f3d8}.partly{background:#fff2c6}.no{background:#f8d4d4}.na{background:#eee;color:#666}
 .small{font-size:.8em;color:#555}.scroll{overflow-x:auto}figure{margin:14px 0}figcaption{font-size:.85em;color:#444}
@@ -729,20 +738,24 @@ def write_report(out, rows, status=(), run_info=None) -> Path:
 <h1>Simulated depth-camera study (thesis replication)</h1>
 <p>Depth cameras simulated on physically rendered scenes and measured like the metrology study of the thesis
 (REFERENCE sections 1, 3 and 4.2). Values in millimetres. Results: <code>results.csv</code> (long format),
-findings: <code>findings.csv</code>, decision guidance: <code>guidance.json</code>, unit status: <code>status.csv</code>.</p>
+findings: <code>findings.csv</code>, decision guidance: <code>guidance.json</code>, \
+unit status: <code>status.csv</code>.</p>
 <table><tr><th>sensors with results</th><td>{_e(', '.join(sensors_run) or 'none')}</td></tr>
-<tr><th>mode</th><td>{'quick' if cfg.get('quick') else 'full'}; ROI by {_e(cfg.get('roi', 'truth'))}; seed {_e(cfg.get('seed', 0))}; {n_rep} capture(s) per configuration</td></tr>
+<tr><th>mode</th><td>{'quick' if cfg.get('quick') else 'full'}; ROI by {_e(cfg.get('roi', 'truth'))}; \
+seed {_e(cfg.get('seed', 0))}; {n_rep} capture(s) per configuration</td></tr>
 <tr><th>sensor parameters</th><td>{_e(_overrides_text(cfg.get('sensor_params') or {}))}</td></tr>
 <tr><th>units</th><td>{_e(run_info.get('n_units', '?'))} ({_e(run_info.get('n_reused', 0))} reused from a previous run,
 {_e(run_info.get('n_errors', 0))} failed, {len([s for s in status if s.get('status') == 'skipped'])} skipped)</td></tr>
-<tr><th>run time</th><td>{_num(run_info.get('elapsed_s'), 0)} s with {_e(run_info.get('jobs', 1))} job(s) on {_e(run_info.get('cpu_count', '?'))} cores</td></tr>
+<tr><th>run time</th><td>{_num(run_info.get('elapsed_s'), 0)} s with {_e(run_info.get('jobs', 1))} job(s) \
+on {_e(run_info.get('cpu_count', '?'))} cores</td></tr>
 <tr><th>findings</th><td>{', '.join(f"{_e(k)}: {v}" for k, v in counts.items())}</td></tr></table>
 <h2 id='findings'>Findings: REFERENCE 4.2 against the simulation</h2>
 <p class='small'>Each row restates one behaviour the thesis reports, the criterion used to decide it, and the simulated
 numbers. "not available": the sensor or experiment did not run. Distance criteria use E_d_vs_truth (the sensor's own
 bias); E_d as the thesis defines it also carries the perspective weighting of a tilted plane, which the ideal sensor
 shows too.{rep_note}</p>
-<table><tr><th>id</th><th>thesis behaviour</th><th>criterion</th><th>status</th>{rep_head}<th>simulated evidence</th></tr>{frows}</table>
+<table><tr><th>id</th><th>thesis behaviour</th><th>criterion</th><th>status</th>{rep_head}\
+<th>simulated evidence</th></tr>{frows}</table>
 <h2 id='guidance'>Decision guidance derived from the results</h2>
 <p class='small'>Situations and rankings come from this run's numbers (lower error is better; the ideal sensor is
 left out; for distance a sensor must return at least half of the ROI).</p>
@@ -752,7 +765,8 @@ left out; for distance a sensor must return at least half of the ROI).</p>
 {_guidance_html(guidance)}{figs('decisions')}
 {''.join(sections)}
 <h2 id='skipped'>Skipped and failed units</h2>
-{('<table><tr><th>status</th><th>experiment</th><th>sensor</th><th>preset</th><th>scene</th><th>reason</th></tr>' + sk_html + '</table>') if sk_html else '<p>None.</p>'}
+{('<table><tr><th>status</th><th>experiment</th><th>sensor</th><th>preset</th><th>scene</th><th>reason</th></tr>'
+  + sk_html + '</table>') if sk_html else '<p>None.</p>'}
 {('<p class="no">Figure errors: ' + _e('; '.join(errs)) + '</p>') if errs else ''}
 <h2>Configuration</h2><pre class='small'>{_e(json.dumps(run_info, indent=1, default=str))}</pre>
 </body></html>"""
@@ -778,4 +792,5 @@ def _pedal_points_table(res: Results) -> str:
     head = "".join(f"<th>{_e(p)}</th>" for p in pipes)
     return (_pivot_table(res, "pedal", "E_m_sampled", ("pipeline",),
                          "E_m with the thesis' finite reference sampling (nearest of 60000 mesh samples, mm)")
-            + f"<h4>points in the fused scan</h4><table class='data'><tr><th>sensor</th>{head}</tr>{''.join(body)}</table>")
+            + f"<h4>points in the fused scan</h4><table class='data'><tr><th>sensor</th>{head}</tr>"
+            f"{''.join(body)}</table>")

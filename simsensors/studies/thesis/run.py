@@ -80,7 +80,8 @@ def run_unit(unit: Unit, config: StudyConfig, parts_dir) -> dict:
         sensor = None
         if scene is not None:
             try:
-                sensor = make_sensor(unit.sensor, preset=unit.preset, **_sensor_kwargs(unit.sensor, config, unit.experiment))
+                sensor = make_sensor(unit.sensor, preset=unit.preset,
+                                     **_sensor_kwargs(unit.sensor, config, unit.experiment))
             except Exception as e:  # noqa: BLE001
                 part.update(status="skipped", reason=f"sensor {unit.sensor!r} preset {unit.preset_label!r} cannot be "
                                                      f"made: {type(e).__name__}: {e}")
