@@ -2,8 +2,8 @@
 
 Layout::
 
-    DIR/manifest.json            format, package version, resolved scene, sensor (name, preset, parameters),
-                                 seeds, depth PNG scale, frame count
+    DIR/manifest.json            format, package version, code fingerprint, resolved scene, sensor (name,
+                                 preset, parameters), seeds, depth PNG scale, frame count
     DIR/intrinsics.json          Open3D PinholeCameraIntrinsic JSON of the depth images
     DIR/frames/000000/
         depth.png                uint16 depth, value * depth_scale_m = metres, 0 = invalid (TUM/BOP style)
