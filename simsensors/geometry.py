@@ -1,13 +1,14 @@
 """The one place for geometric conventions: pixels, rays, range vs z-depth, poses.
 
-Conventions (README.md, "Conventions")
+Conventions (docs/conventions.md)
 ---------------------------------
 * Camera frame is OpenCV's: x right, y down, z forward (optical axis).
 * Pixel ``(u, v)`` has its centre at image coordinates ``(u, v)``; a centred principal point of a
   640 x 480 image is ``cx = 319.5, cy = 239.5``.
 * ``depth_m`` is z-depth (coordinate along the optical axis); ``range_m`` is the Euclidean distance
   from the optical centre along the ray. :func:`range_to_depth` / :func:`depth_to_range` are the only
-  conversions in the package.
+  conversions between the two in the package (the renderer first corrects Mitsuba's near-clip offset of
+  its ``aov`` depth, which is neither, by ``near / cos`` of the pixel ray).
 * ``T_world_cam`` maps camera coordinates to world coordinates (4 x 4, float64).
 """
 from __future__ import annotations
@@ -28,7 +29,14 @@ __all__ = [
     "transform_points",
     "invert_transform",
     "register_depth",
+    "camera_pose_problem",
+    "MAX_COORDINATE_M",
 ]
+
+#: the largest coordinate (metres, each axis) a scene object, its extent or a camera pose may reach: the
+#: renderer computes in float32, whose spacing at 1e5 m is 2**-7 m (about 8 mm), and a camera or vertex at
+#: 1e30 m rendered an empty frame without a word
+MAX_COORDINATE_M = 1e5
 
 
 def pixel_grid(width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
@@ -187,6 +195,19 @@ def rigid_transform_problem(T, tol: float = 1e-6) -> str | None:
     det = float(np.linalg.det(R))
     if det < 0:
         return f"rotation block has det {det:.6g} (a reflection); expected det +1"
+    return None
+
+
+def camera_pose_problem(T, tol: float = 1e-6) -> str | None:
+    """Why ``T`` cannot be a camera pose ``T_world_cam``, or None: a finite rigid transform
+    (:func:`rigid_transform_problem`) whose translation lies within +-:data:`MAX_COORDINATE_M` on every axis."""
+    why = rigid_transform_problem(T, tol)
+    if why:
+        return why
+    t = np.asarray(T, dtype=np.float64)[:3, 3]
+    if float(np.max(np.abs(t))) > MAX_COORDINATE_M:
+        return (f"translation {[float(f'{x:.6g}') for x in t]} m lies beyond +-{MAX_COORDINATE_M:g} m on an axis "
+                f"(the renderer computes in float32)")
     return None
 
 

@@ -1,8 +1,13 @@
 """The Mitsuba 3 backend: the only module (with its siblings in ``render/``) that imports mitsuba.
 
-* Truth channels come from rays cast through the exact pixel centres (``scene.ray_intersect``), not from
-  Mitsuba's ``aov`` integrator whose depth is measured from the near-clip plane and whose rays are
-  jittered inside the pixel (MEASURED.md).
+* Truth channels (z-depth, range, normals, instance and material ids) come from one 1-sample-per-pixel
+  ``aov`` render whose sample sits exactly at each pixel centre (a stratified sampler without jitter,
+  :func:`_truth_aov`). Mitsuba measures that depth from the near-clip plane along the ray (measured with
+  Mitsuba 3.9: with the default 0.01 m near clip a plane at 1 m reads 0.990 m on the axis), so the offset
+  ``near / cos`` is added back before the one range-to-depth conversion of :mod:`simsensors.geometry`.
+  Imagers with non-square pixels cast explicit rays through the pixel centres instead
+  (``scene.ray_intersect``); the tests hold both to 1e-5 m against analytic ray-plane and ray-sphere
+  intersections (``tests/test_render_truth.py``).
 * Image channels come from ``mi.render`` with a perspective sensor whose intrinsics reproduce the
   imager's K (square pixels) and whose pose is the imager's ``T_world_cam`` in Mitsuba's axes.
 * Integrators are looked up in :mod:`simsensors.render.integrators`; custom ones (e.g. the ToF phasor
@@ -133,8 +138,9 @@ _PROJECTOR_TEXTURES_MAX = 4
 
 def _projector_texture(mi, pattern):
     """The projector's irradiance texture: a one-channel bitmap (raw values, nearest texel), which Mitsuba
-    evaluates as the same value in every colour channel; the same image as the RGB bitmap built until stop 9,
-    bit for bit (tests/test_render_truth.py), at a third of the memory.
+    evaluates as the same value in every colour channel; the same image as an RGB bitmap of the pattern, bit
+    for bit (``tests/test_render_truth.py::test_projector_texture_is_cached_per_read_only_pattern_and_renders_as_rgb``),
+    at a third of the memory.
 
     A read-only float32 pattern (a device's fixed pattern, e.g. the D415's cached bitmap of 2680 x 1560
     texels) gets its texture built once per process and variant: building it took about 0.1 s per capture
@@ -226,7 +232,7 @@ def mitsuba_scene(scene, band: str = "visible", emitters=(), use_scene_lights: b
     # material) into one unnamed shape, which loses their instance ids. parallel=False: shapes are then
     # created in key order, so their registry ids (the ``shape_index`` AOV) keep the same order in every
     # build; with parallel loading the order varied and so did the denoiser's grouping of pixels
-    # (non-deterministic passive images, found at stop 5)
+    # (non-deterministic passive images; tests/test_oak.py::test_deterministic_on_a_scene_of_many_shapes)
     mis = mi.load_dict(d, optimize=False, parallel=False)
     lookup = _shape_lookup(mi, mis, meta)
     return mis, lookup
@@ -326,7 +332,8 @@ _TRUTH_NEAR_CLIP_M = 1e-4
 def _truth_aov(mi, mis, lut, imager):
     """Exact truth from one 1-spp ``aov`` render whose single sample sits at each pixel centre
     (stratified sampler without jitter). Mitsuba measures that depth from the near-clip plane
-    (d = range - near / cos(theta), MEASURED.md), so the offset is added back; normals are flipped to
+    (d = range - near / cos(theta); measured: a plane at 1 m reads 0.990 m on the axis with a 0.01 m near
+    clip), so the offset is added back; normals are flipped to
     face the camera and rotated into the camera frame here. Agrees with the ray path to < 1e-6 m."""
     K = imager.intrinsics
     sensor = _sensor(mi, imager, spp=1, near_clip=_TRUTH_NEAR_CLIP_M,
@@ -491,8 +498,8 @@ def _denoised(imager, img, lut=None, band: str = "visible", centre_shape_index=N
     A pixel whose samples hit two shapes can average to the index of a third shape. ``centre_shape_index`` (the
     shape index at the pixel centre in the same scene build, :func:`_centre_shape_index`) catches that: the
     averaged index must equal the centre's. Without it the grouping of such pixels depended on how Mitsuba
-    numbered the shapes, which varies with the process's history (study results differed between runs,
-    stop 5)."""
+    numbered the shapes, which varies with the process's history (study results differed between runs;
+    ``tests/test_oak.py::test_denoised_pair_does_not_depend_on_the_process_history``)."""
     from .denoise import denoise_aov_image  # deferred: numba kernels load only when an image is denoised
     excluded = None
     if lut is not None and len(lut):
