@@ -2,7 +2,7 @@
 """Regenerate the artefact data shipped in this folder.
 
 * ``sphere_holder_layout.json`` - the sphere holder's planar seat layout, solved by least squares over the
-  ten centre-to-centre distances of the thesis (REFERENCE.md 1.1), with the residual of every pair.
+  ten centre-to-centre distances of the thesis (table 3.1), with the residual of every pair.
 * ``pedal_reference.ply`` - the watertight reference mesh of the free-form pedal (metres, z up, origin at
   the centre of its footprint), built with CSG from ``simsensors.scene.artefacts.PedalParams()``.
 

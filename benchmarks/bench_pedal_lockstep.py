@@ -5,8 +5,8 @@ once for all presets), in one run on this host, with the same parts.
     .venv/bin/python benchmarks/bench_pedal_lockstep.py [--sensor d415] [--frames 20] [--threads 2]
 
 Reported: wall and process CPU time of both ways, their ratios, the load average, and whether the parts'
-rows agree (up to the last digits of Open3D's threaded ICP). Measured at stop 8 (d415, 20 frames, its
-three presets, 2 cores): 203.3 -> 130.4 s wall (0.64x), 334 -> 202 s CPU.
+rows agree (up to the last digits of Open3D's threaded ICP). Measured on a 2-core host (d415, 20 frames,
+its three presets): 203.3 -> 130.4 s wall (0.64x), 334 -> 202 s CPU.
 """
 from __future__ import annotations
 

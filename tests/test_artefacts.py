@@ -28,7 +28,7 @@ def _front_mask(frame, obj, normal_world, cos_min=0.999):
 def test_holder_layout_solution_residuals_and_shipped_file():
     lay = A.solve_holder_layout()
     assert len(lay["pairs"]) == 10
-    assert lay["max_abs_residual_mm"] < 0.4           # REFERENCE 1.1: "within 0.4 mm"
+    assert lay["max_abs_residual_mm"] < 0.4           # every distance of thesis table 3.1 within 0.4 mm
     # S1 -> S5 along +x, numbered left to right
     xs = [s["x_mm"] for s in lay["seats"]]
     assert xs == sorted(xs)
@@ -187,7 +187,7 @@ def test_pedal_reference_mesh_is_watertight_with_the_stated_size():
     np.testing.assert_allclose(built.bounds, ref.bounds, atol=1e-8)
     from scipy.spatial import cKDTree
     assert cKDTree(ref.vertices).query(model.vertices_m)[0].max() < 1e-8    # every built vertex is in the file
-    # enclosure 112 x 60 x 31 mm (REFERENCE 1.4); jacks and switch protrude
+    # enclosure 112 x 60 x 31 mm (a Hammond 1590B-size box, PedalParams); jacks and switch protrude
     enc = model.vertices_m[np.unique(model.faces[model.part == model.part_names.index("enclosure")])]
     np.testing.assert_allclose(np.ptp(enc, axis=0) * 1e3, [112.0, 60.0, 31.0], atol=0.05)
     p = A.PedalParams()

@@ -115,7 +115,7 @@ def test_study_missing_sensor_or_scene_writes_nothing(tmp_path, capsys):
 def test_find_scenes_and_published_pattern_holds_for_the_paper():
     assert find_pepper_scenes(["pepper_whiteboard_1.0m", "pepper_whiteboard_3.5m", "thesis_x", "board_demo"]) == {
         1.0: "pepper_whiteboard_1.0m", 3.5: "pepper_whiteboard_3.5m"}
-    # REFERENCE.md 4.1 values (rounded there to one decimal)
+    # Bauer et al. 2019, tables 1-3, rounded to one decimal
     assert round(PUBLISHED["planarity_rmse_mm"]["pepper"][3.5], 1) == 112.2
     assert round(PUBLISHED["distance_rmse_mm"]["fusion_v2"][2.0], 1) == 129.7
     assert PUBLISHED["density_pct"]["fusion_v1"][1.5] == pytest.approx(39.8207)

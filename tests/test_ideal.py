@@ -67,9 +67,9 @@ _SMALL_D415 = dict(width=128, height=72, num_disparities=32, rgb_width=128, rgb_
 
 
 @pytest.mark.parametrize("name, params, field", [
-    # until stop 17 these rendered first and failed in the matcher (block size, cost, census window), in the
-    # renderer (band, integrator, sampler), with a ZeroDivisionError or a numpy error (gain, dot pitch,
-    # offsets, seeds, frequency), or gave 0 % valid depth without a word (negative gain, responsivity, full
+    # without the checks these would render first and fail in the matcher (block size, cost, census window),
+    # in the renderer (band, integrator, sampler), with a ZeroDivisionError or a numpy error (gain, dot pitch,
+    # offsets, seeds, frequency), or give 0 % valid depth without a word (negative gain, responsivity, full
     # well, reversed exposure limits)
     ("d415", {"block_size": 8}, "block_size"), ("d415", {"matcher_cost": "foo"}, "cost"),
     ("d415", {"band": "uv"}, "band"), ("d415", {"integrator": "foo"}, "integrator"),

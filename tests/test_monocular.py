@@ -74,7 +74,7 @@ def test_scale_regresses_towards_the_prior_depth():
     rng = np.random.default_rng(0)
     near, _ = m.error_model(plane_depth(z=1.0, tilt=0.0), None, rng)
     far, _ = m.error_model(plane_depth(z=3.5, tilt=0.0), None, rng)
-    assert np.median(near) / 1.0 > 1.3           # REFERENCE 4.1: +43 % at 1 m
+    assert np.median(near) / 1.0 > 1.3           # Bauer et al. 2019, table 2: +43 % at 1 m
     assert np.median(far) / 3.5 < 0.85           # and -22 % at 3.5 m
 
 

@@ -75,7 +75,8 @@ def test_deterministic(textured):
 
 def test_deterministic_on_a_scene_of_many_shapes():
     """The study board (board, support, floor, room walls): the denoiser groups pixels by Mitsuba's shape
-    index, which varied between scene builds while shapes were loaded in parallel (stop 5)."""
+    index, which varies between scene builds when shapes are loaded in parallel (the renderer loads them in
+    order)."""
     s = ss.make_sensor("oak_d_lite")
     sc = ss.load_scene("thesis_board_wood_1000mm_0deg")
     imgs = [s.capture(sc, seed=0) for _ in range(3)]
@@ -87,7 +88,8 @@ def test_deterministic_on_a_scene_of_many_shapes():
 def test_denoised_pair_does_not_depend_on_the_process_history():
     """Mitsuba numbers shapes from a registry that reuses freed ids, so a scene built after others gets other
     shape indices. The denoiser must not depend on them: a capture before and after building and dropping
-    other scenes is the same (before stop 5, 16 pixels at a depth edge differed by up to 2 DN)."""
+    other scenes is the same (a denoiser keyed on the indices made 16 pixels at a depth edge differ by up to
+    2 DN)."""
     import gc
 
     import simsensors.render.mitsuba_backend as mb

@@ -47,7 +47,8 @@ def test_matcher_recovers_constant_disparity_and_left_band(cost):
     d_true = 20.25
     left, right = _pair(d_true)
     # census: the fraction from the block-SSD refit. The parabola on its SGM-aggregated cost locks to
-    # integers once the penalties scale with the block area (20.06 here for 20.25; NOTES, sub-pixel trap)
+    # integers once the penalties scale with the block area (20.06 here for 20.25; docs/traps.md, sub-pixel
+    # parabola)
     p = MatcherParams(cost=cost, num_disparities=48, block_size=7, uniqueness_ratio=5, lr_check=True,
                       lr_max_diff_px=1.0, subpixel_bits=4, subpixel_ssd_step=0.5 if cost == "census" else 0.0)
     res = match(left, right, p)
@@ -69,7 +70,7 @@ def test_census_cost_ignores_a_brightness_change_between_the_views_sad_does_not(
     """A glossy surface shows the two imagers different brightness. Census bits only compare a pixel with its
     neighbours, so a strictly increasing brightness map of the right image (here 1.5 x + 20 DN, no
     clipping) leaves the census matcher's disparities unchanged, pixel for pixel; the SGBM cost (absolute
-    differences of x-gradients) changes on a share of the pixels (the D415's default is census since stop 10)."""
+    differences of x-gradients) changes on a share of the pixels (the D415's default is census)."""
     left, right = _pair(12.0, seed=3)
     right = (right.astype(np.float32) * 0.5 + 40).astype(np.uint8)     # a dimmer, offset right view ...
     brighter = np.round(right.astype(np.float32) * 1.5 + 20).astype(np.uint8)   # ... and a brighter copy

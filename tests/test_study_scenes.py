@@ -77,7 +77,8 @@ def test_table_top_artefacts_stand_on_the_test_bed(all_scenes):
             continue
         d = s.meta["distance_mm"] / 1000.0
         if exp == "spheres":
-            # REFERENCE 1.1: distance from the holder top (the highest sphere's top) to the sensor
+            # the sphere distance runs from the holder top (the highest sphere's top) to the sensor
+            # (simsensors/scene/studies.py)
             truth = s.objects[0].truth
             top = min(sp["centre_m"][2] - sp["radius_m"] for sp in truth["spheres"])
             assert top == pytest.approx(d, abs=1e-9)

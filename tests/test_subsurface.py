@@ -12,8 +12,8 @@ from simsensors.scene.materials import Appearance, Material, get_material, regis
 from simsensors.scene.study_materials import WOOD_NIR_MU_A, WOOD_NIR_MU_S_PRIME
 
 MUS, MUA, ETA = WOOD_NIR_MU_S_PRIME, WOOD_NIR_MU_A, 1.49
-# A more translucent wood than the study's (mu_s' 2 /mm, the stop-6 value, with its albedo-consistent mu_a), so
-# its spread is a few pixels in the tests below (a 640 x 360 D415 at 0.6 m has 1.2 mm pixels).
+# A more translucent wood than the study's (mu_s' 2 /mm, the study's earlier value, with its albedo-consistent
+# mu_a), so its spread is a few pixels in the tests below (a 640 x 360 D415 at 0.6 m has 1.2 mm pixels).
 TRANSLUCENT_MUS, TRANSLUCENT_MUA = 2.0, 0.0181
 
 
@@ -113,7 +113,8 @@ _plane = flat_board
 
 def test_d415_dots_lose_contrast_and_depth_gets_noisier_on_translucent_wood(wood_pair):
     """Same albedo, same light: only the subsurface spread differs. The dots' contrast falls and the
-    matcher's depth noise on the plane rises (REFERENCE 4.2 item 4: D415 far better on concrete than wood)."""
+    matcher's depth noise on the plane rises (finding 4a, thesis section 5.2.2: D415 far better on concrete
+    than wood)."""
     out = {}
     for name in wood_pair:
         f = ss.make_sensor("d415", width=640, height=360, num_disparities=64).capture(_plane(0.6, name), seed=0)

@@ -17,24 +17,40 @@ Layout::
         confidence.npy           float32 (if the sensor gives one)
         image_<name>.npy         extra images (IR, RGB, amplitude, disparity ...)
         intrinsics.json          Open3D intrinsics JSON
-        frame.json               pose T_world_cam, seed, depth scale, summary
+        frame.json               pose T_world_cam, seed, depth scale, summary, and the size and sha256 of each
+                                 of the frame's other files
+    DIR/.simsensors.lock         the writer's lock (one run at a time); .simsensors.lock.json names the run
+                                 holding it (pid, host, start time) while it writes
 
-Each frame is written into a temporary directory and renamed into place, so a crash never leaves a
-half-written frame; a re-run skips frames that are complete. A new dataset whose first frame fails leaves
-nothing behind. The JSON files are strict JSON: a non-finite number (e.g. the ideal sensor's
-``max_range_m = inf``) is written as the string ``"inf"``, ``"-inf"`` or ``"nan"``.
+A directory is a dataset only when its ``manifest.json`` is a JSON object with ``"format":
+"simsensors-dataset/1"``: the writer refuses any other non-empty directory (a web app's ``manifest.json``
+included) and touches nothing in it, and it writes the manifest before anything else, so an interrupted
+run's directory is still recognised. Each frame is written into a temporary directory and renamed into
+place, so a crash never leaves a half-written frame; a re-run skips frames that are complete (all files
+present with the sizes their ``frame.json`` records) and captures missing or damaged ones again (a damaged
+frame directory is kept, renamed to ``frames/.NNNNNN.damaged-K``). A new dataset whose first frame fails or
+is interrupted leaves nothing behind: the run removes exactly the files and directories it created. The
+reader checks every file against its recorded size and hash and raises :class:`DatasetError` naming the
+dataset and the frame for anything missing, truncated or unparsable. The JSON files are strict JSON: a
+non-finite number (e.g. the ideal sensor's ``max_range_m = inf``) is written as the string ``"inf"``,
+``"-inf"`` or ``"nan"``.
 """
 from __future__ import annotations
 
+import hashlib
+import io
 import json
 import math
 import os
+import re
 import shutil
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from .._files import (OutputError, OutputLock, interrupts_deferred, missing_dirs, read_json_object,
+                      visible_entries)
 from .._optional import cv2
 from ..frame import Frame, Truth
 from ..provenance import code_fingerprint, package_version
@@ -42,7 +58,8 @@ from ..scene.camera import Intrinsics
 from ..scene.loading import scene_from_dict
 from ..sensors.base import check_seed
 
-__all__ = ["DEPTH_SCALE_M", "DatasetError", "write_dataset", "open_dataset", "Dataset", "write_frame"]
+__all__ = ["DEPTH_SCALE_M", "FORMAT", "DatasetError", "write_dataset", "open_dataset", "Dataset", "write_frame",
+           "missing_dirs"]
 
 FORMAT = "simsensors-dataset/1"
 # TUM RGB-D convention: 5000 units per metre (0.2 mm steps, up to 13.1 m; the Basler ToF's 13.3 m
@@ -57,13 +74,6 @@ class DatasetError(ValueError):
 def _imwrite16(path: Path, img: np.ndarray) -> None:
     if not cv2.imwrite(str(path), np.ascontiguousarray(img.astype(np.uint16))):
         raise OSError(f"could not write {path}")
-
-
-def _imread16(path: Path) -> np.ndarray:
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise DatasetError(f"cannot read {path}")
-    return img
 
 
 def _strict(obj):
@@ -105,11 +115,22 @@ def depth_to_png16(depth_m: np.ndarray, scale_m: float = DEPTH_SCALE_M) -> np.nd
     return out
 
 
+def _file_record(data: bytes) -> dict:
+    """What ``frame.json`` records of one file: its size and SHA-256 (FIPS 180-4, :mod:`hashlib`)."""
+    return {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+
+
+def _frame_tmp(frame_dir: Path) -> Path:
+    """The temporary directory :func:`write_frame` writes ``frame_dir`` into."""
+    return frame_dir.with_name(f".{frame_dir.name}.tmp-{os.getpid()}")
+
+
 def write_frame(frame: Frame, frame_dir: Path, index: int) -> None:
-    """Write one frame atomically into ``frame_dir`` (which must not exist)."""
+    """Write one frame atomically into ``frame_dir`` (which must not exist); its ``frame.json``, written last,
+    records the size and SHA-256 of every other file of the frame."""
     frame_dir = Path(frame_dir)
-    tmp = frame_dir.with_name(f".{frame_dir.name}.tmp-{os.getpid()}")
-    if tmp.exists():
+    tmp = _frame_tmp(frame_dir)
+    if tmp.exists():                  # this process's own, from a write it gave up
         shutil.rmtree(tmp)
     tmp.mkdir(parents=True)
     try:
@@ -131,15 +152,17 @@ def write_frame(frame: Frame, frame_dir: Path, index: int) -> None:
             if img is not None:
                 np.save(tmp / f"image_{name}.npy", np.asarray(img))
         _json_dump(frame.intrinsics.to_open3d_json(), tmp / "intrinsics.json")
+        files = {f.name: _file_record(f.read_bytes()) for f in sorted(tmp.iterdir())}
         meta = {"index": index, "seed": frame.seed, "sensor": frame.sensor, "preset": frame.preset,
                 "T_world_cam": frame.T_world_cam.tolist(), "depth_scale_m": DEPTH_SCALE_M,
                 "intrinsics": frame.intrinsics.to_dict(), "summary": frame.summary(),
                 "images": sorted(k for k, v in frame.images.items() if v is not None),
-                "meta": _plain(frame.meta)}
+                "meta": _plain(frame.meta), "files": files}
         _json_dump(meta, tmp / "frame.json")
         tmp.replace(frame_dir)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        with interrupts_deferred():
+            shutil.rmtree(tmp, ignore_errors=True)
         raise
 
 
@@ -149,17 +172,166 @@ def _plain(obj):
         o, (np.ndarray, np.floating, np.integer)) else str(o))))
 
 
-def missing_dirs(out) -> tuple[list, Path | None]:
-    """The directories a write into ``out`` would create (``out`` and its missing parents, deepest first), and
-    the first existing ancestor (or ``out`` itself) that is a file, which would make that fail (None if none).
-    One place for the output-path check of datasets, studies and the demo."""
-    out = Path(out)
-    missing = []
-    for d in (out, *out.parents):
-        if d.exists():
-            return missing, (None if d.is_dir() else d)
-        missing.append(d)
-    return missing, None
+_FRAME_NAME = re.compile(r"\d{6}")
+
+
+def _frames_on_disk(frames_dir: Path) -> dict:
+    """{index: path} of the frame entries (``NNNNNN``) in ``frames_dir`` ({} when there is no such folder)."""
+    if not frames_dir.is_dir():
+        return {}
+    return {int(p.name): p for p in frames_dir.iterdir() if _FRAME_NAME.fullmatch(p.name)}
+
+
+def _frame_complete(d: Path) -> bool:
+    """A frame directory whose ``frame.json`` parses and records every file, each present with the size it
+    records (the resume's check; the reader also checks the hashes)."""
+    if not d.is_dir():
+        return False
+    meta = read_json_object(d / "frame.json")
+    files = meta.get("files") if meta else None
+    if not isinstance(files, dict) or not files:
+        return False
+    for name, rec in files.items():
+        if not isinstance(rec, dict) or not _plain_name(name):
+            return False
+        try:
+            if (d / name).stat().st_size != rec.get("bytes"):
+                return False
+        except OSError:
+            return False
+    return True
+
+
+def _plain_name(name) -> bool:
+    return isinstance(name, str) and bool(name) and "/" not in name and "\0" not in name and name not in (".", "..")
+
+
+def _whole(v, minimum: int = 0) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_)) and v >= minimum
+
+
+def _manifest_problem(m: dict) -> str | None:
+    """What makes the manifest object ``m`` unusable (wrong types of the fields the reader and the resume use),
+    or None."""
+    if "frames" in m and not _whole(m["frames"]):
+        return f"'frames' is {m['frames']!r}, not a whole number >= 0"
+    seeds = m.get("frame_seeds", [])
+    if not isinstance(seeds, list) or not all(_whole(s) for s in seeds):
+        return f"'frame_seeds' is {seeds!r}, not a list of whole numbers"
+    if "seed" in m and not _whole(m["seed"]):
+        return f"'seed' is {m['seed']!r}, not a whole number"
+    for key in ("scene", "sensor"):
+        if key in m and not isinstance(m[key], dict):
+            return f"'{key}' is {m[key]!r}, not an object"
+    if "stream" in m and not isinstance(m["stream"], bool):
+        return f"'stream' is {m['stream']!r}, not true or false"
+    return None
+
+
+def _not_a_dataset(out: Path, old) -> str:
+    fmt = old.get("format") if isinstance(old, dict) else None
+    if isinstance(fmt, str) and fmt.startswith("simsensors-dataset/"):
+        return (f"{out} holds a simsensors dataset of format {fmt!r}, this simsensors writes {FORMAT!r}; nothing "
+                f"was changed; choose another --out")
+    what = ("its manifest.json is not a simsensors manifest" if (out / "manifest.json").exists()
+            else "there is no manifest.json")
+    return (f"{out} is not empty and is not a simsensors dataset ({what} with \"format\": \"{FORMAT}\"); nothing "
+            f"was changed; choose a new or empty directory")
+
+
+@dataclass
+class _Plan:
+    """What a write into a dataset directory finds there (:func:`_plan_write`)."""
+
+    fresh: bool                       # a new dataset: no complete frame there yet
+    done: list                        # per frame asked for: complete already
+    damaged: list = field(default_factory=list)   # frames asked for whose directory is there but incomplete
+    old_frames: int = 0
+    old: dict | None = None
+
+
+def _plan_write(out: Path, manifest: dict, frames: int, stream: bool) -> _Plan:
+    """Look at ``out`` (reading only) and raise :class:`DatasetError` if this run may not write there: a file,
+    a non-empty directory that is not a simsensors dataset, a damaged dataset, another dataset, frames of
+    another simsensors version or code."""
+    try:
+        if not out.exists():
+            return _Plan(True, [False] * frames)
+        if not out.is_dir():
+            raise DatasetError(f"{out} exists and is not a directory; choose an empty or new directory")
+        if not visible_entries(out):
+            return _Plan(True, [False] * frames)
+        mpath = out / "manifest.json"
+        old = read_json_object(mpath)
+        if old is None or old.get("format") != FORMAT:
+            raise DatasetError(_not_a_dataset(out, old))
+        fdir = out / "frames"
+        if fdir.exists() and not fdir.is_dir():
+            raise DatasetError(f"{out} is a damaged dataset: {fdir} is not a directory; nothing was changed; move "
+                               f"it away or choose another --out")
+        on_disk = _frames_on_disk(fdir)
+        complete = {i for i, d in on_disk.items() if _frame_complete(d)}
+    except OSError as e:
+        raise DatasetError(f"cannot read {out}: {e.strerror or e}") from None
+    damaged = sorted(i for i in on_disk if i < frames and i not in complete)
+    if not complete:
+        # a manifest without one complete frame (a run that failed or was stopped before its first frame):
+        # start afresh
+        return _Plan(True, [False] * frames, damaged)
+    problem = _manifest_problem(old)
+    if problem:
+        raise DatasetError(f"{mpath} is damaged: {problem}; nothing was changed; choose another --out")
+    keys = ("format", "scene", "sensor", "seed")
+    differs = (any(_strict(old.get(k)) != manifest.get(k) for k in keys)
+               or bool(old.get("stream", False)) != bool(stream))
+    # frames of another dataset, or of another version of the code, must not mix with these
+    if differs:
+        raise DatasetError(f"{out} already holds a different dataset (scene/sensor/seed/stream differ); "
+                           f"choose another --out")
+    if old.get("package_version") != manifest["package_version"]:
+        raise DatasetError(f"{out} holds frames written by simsensors {old.get('package_version')}, this "
+                           f"is {manifest['package_version']}: frames of two versions would mix; choose "
+                           f"another --out")
+    if old.get("code_fingerprint") != manifest["code_fingerprint"]:
+        raise DatasetError(f"{out} holds frames written by other simsensors code (code fingerprint "
+                           f"{old.get('code_fingerprint')}, this is {manifest['code_fingerprint']}): frames "
+                           f"of two codes would mix; choose another --out")
+    return _Plan(False, [i in complete for i in range(frames)], damaged, int(old.get("frames", 0)), old)
+
+
+def _remove_debris(out: Path, previous: dict | None) -> None:
+    """Remove what a killed writer of this dataset was writing when it died, as its lock info file records it
+    (``writing``: temporary frame directories in ``frames/``); nothing else."""
+    writing = (previous or {}).get("writing")
+    if not isinstance(writing, list):
+        return
+    frames_dir = out / "frames"
+    for rel in writing:
+        if not isinstance(rel, str):
+            continue
+        p = out / rel
+        if p.parent != frames_dir or not p.name.startswith(".") or not _plain_name(p.name):
+            continue
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p, ignore_errors=True)
+
+
+def _aside(frame_dir: Path) -> Path:
+    """A free name to keep a damaged frame directory under: ``frames/.NNNNNN.damaged-K``."""
+    k = 1
+    while True:
+        p = frame_dir.with_name(f".{frame_dir.name}.damaged-{k}")
+        if not os.path.lexists(p):
+            return p
+        k += 1
+
+
+def _json_dump_new(obj, path: Path, made: list) -> None:
+    """:func:`_json_dump`, adding ``path`` to ``made`` if this write created it."""
+    existed = os.path.lexists(path)
+    _json_dump(obj, path)
+    if not existed:
+        made.append(path)
 
 
 def write_dataset(scene, sensor, out_dir, frames: int = 1, seed: int = 0, progress=None,
@@ -169,14 +341,18 @@ def write_dataset(scene, sensor, out_dir, frames: int = 1, seed: int = 0, progre
     Frame ``i`` uses seed ``seed + i`` and, if the scene has a trajectory, pose ``trajectory[i]``.
     With ``stream`` the frames are one stream (:meth:`~simsensors.sensors.base.Sensor.capture_stream`:
     the device's temporal filter runs from frame to frame); otherwise each frame is a fresh device.
-    Re-running with the same arguments resumes: complete frames are skipped (in a stream they are
-    captured again, unwritten, to rebuild the filter state, up to the last missing frame, so a resumed
-    stream equals an uninterrupted one). Running into a directory that holds a different dataset, or frames
+    Re-running with the same arguments resumes: complete frames are skipped, missing or damaged ones captured
+    again (in a stream the skipped ones are captured again, unwritten, to rebuild the filter state, up to the
+    last missing frame, so a resumed stream equals an uninterrupted one). ``out_dir`` must be new, empty
+    (hidden files aside) or a simsensors dataset (its ``manifest.json`` carries ``"format":
+    "simsensors-dataset/1"``); anything else raises :class:`DatasetError` before anything is written, and so
+    do a path that is a file or too long, another run writing there (the directory's lock), a damaged
+    dataset (``frames`` not a directory, a manifest of the wrong shape), a different dataset, and frames
     written by another simsensors version or by other code (the manifest's ``code_fingerprint``,
-    :func:`simsensors.provenance.code_fingerprint`), or into a path that is a file, raises :class:`DatasetError`
-    before anything is written; so does an output that cannot be written. A new dataset whose first frame
-    fails (a bad pose, a render error, an interrupt) is removed again, so the corrected command can run into
-    the same directory; a manifest without any complete frame counts as such a failed start.
+    :func:`simsensors.provenance.code_fingerprint`); so does an output that cannot be written. A new dataset
+    whose first frame fails (a bad pose, a render error, an interrupt) is removed again, exactly the files
+    and directories this run created, so the corrected command can run into the same directory; a manifest
+    without any complete frame counts as such a failed start.
 
     Returns
     -------
@@ -203,72 +379,65 @@ def write_dataset(scene, sensor, out_dir, frames: int = 1, seed: int = 0, progre
                 "frames": int(frames), "stream": bool(stream), "depth_png_scale_m": DEPTH_SCALE_M,
                 "depth_png_units_per_m": round(1.0 / DEPTH_SCALE_M)}
     manifest = _plain(manifest)
-    if out.exists() and not out.is_dir():
-        raise DatasetError(f"{out} exists and is not a directory; choose an empty or new directory")
-    # the directories this run would create (out and its missing parents), deepest first; one that is a file
-    # would fail the mkdir (and did, inside the clean-up, until stop 17)
-    missing, blocker = missing_dirs(out)
-    if blocker is not None:
+    try:
+        # the directories this run would create (out and its missing parents), deepest first; one that is a
+        # file would fail the mkdir (and the clean-up after it), so it is refused before anything is written
+        missing, blocker = missing_dirs(out)
+    except OutputError as e:
+        raise DatasetError(str(e)) from None
+    if blocker is not None and blocker != out:
         raise DatasetError(f"cannot write the dataset to {out}: {blocker} is a file, not a directory")
-    mpath = out / "manifest.json"
-    fdirs = [out / "frames" / f"{i:06d}" for i in range(frames)]
-    done = [(d / "frame.json").is_file() for d in fdirs]
-    any_complete = out.is_dir() and (out / "frames").is_dir() and any(
-        (d / "frame.json").is_file() for d in (out / "frames").iterdir() if d.is_dir())
-    fresh = True
-    if mpath.exists():
-        # a manifest without one complete frame (a run that failed before its first frame, or was killed
-        # while writing the manifest): start afresh whatever it holds
-        if any_complete:
+    _plan_write(out, manifest, frames, stream)          # every refusal before anything is created
+    made_dirs = []                                      # out and the parents this run creates, deepest first
+    try:
+        for d in reversed(missing):
             try:
-                old = _strict(json.loads(mpath.read_text(encoding="utf-8")))
-            except (OSError, ValueError) as e:
-                raise DatasetError(f"{mpath} cannot be read ({type(e).__name__}: {e}); choose another "
-                                   f"--out") from None
-            keys = ("format", "scene", "sensor", "seed")
-            differs = (any(old.get(k) != manifest.get(k) for k in keys)
-                       or bool(old.get("stream", False)) != bool(stream))
-            # frames of another dataset, or of another version of the code, must not mix with these
-            if differs:
-                raise DatasetError(f"{out} already holds a different dataset (scene/sensor/seed/stream differ); "
-                                   f"choose another --out")
-            if old.get("package_version") != manifest["package_version"]:
-                raise DatasetError(f"{out} holds frames written by simsensors {old.get('package_version')}, this "
-                                   f"is {manifest['package_version']}: frames of two versions would mix; choose "
-                                   f"another --out")
-            if old.get("code_fingerprint") != manifest["code_fingerprint"]:
-                raise DatasetError(f"{out} holds frames written by other simsensors code (code fingerprint "
-                                   f"{old.get('code_fingerprint')}, this is {manifest['code_fingerprint']}): frames "
-                                   f"of two codes would mix; choose another --out")
-            fresh = False
-            if old.get("frames", 0) > manifest["frames"]:
-                manifest["frames"] = old["frames"]
-                manifest["frame_seeds"] = old["frame_seeds"]
-            old_frames = int(old.get("frames", 0))
-    elif out.exists() and any(out.iterdir()):
-        raise DatasetError(f"{out} exists and is not a simsensors dataset; choose an empty or new directory")
-    created = missing
-    # the manifest claims only the frames written so far (it grows frame by frame): an interrupted run or a
-    # resume that failed never leaves a manifest claiming frames that do not exist
-    final = dict(manifest)
-    # (a run stopped between a frame's rename and the manifest's update left one more frame than it claims:
-    # the complete frames on disk count too)
-    claimed = max(0 if fresh else old_frames, max((i + 1 for i in range(frames) if done[i]), default=0))
-    if claimed < final["frames"]:
-        manifest = {**final, "frames": claimed, "frame_seeds": final["frame_seeds"][:claimed]}
-    try:
-        (out / "frames").mkdir(parents=True, exist_ok=True)
-        for stale in (out / "frames").glob(".*.tmp-*"):
-            shutil.rmtree(stale, ignore_errors=True)
-        _json_dump(manifest, mpath)
-        _json_dump(sensor.intrinsics.to_open3d_json(), out / "intrinsics.json")
+                d.mkdir()
+            except FileExistsError:
+                continue
+            made_dirs.insert(0, d)
     except OSError as e:
-        _remove_new_dataset(out, created, fresh)
+        _remove_dirs(made_dirs)
         raise DatasetError(f"cannot write the dataset to {out}: {e.strerror or e}") from None
-    written = skipped = 0
-    state = {} if stream else None
-    last_missing = max((i for i in range(frames) if not done[i]), default=-1)
+    lock = OutputLock(out, "render")
     try:
+        lock.acquire()
+    except OutputError as e:
+        _remove_dirs(made_dirs)
+        raise DatasetError(str(e)) from None
+    made = []                   # the files and directories this run creates inside out, in order
+    new = True                  # no complete frame from before: a failed run leaves nothing
+    try:
+        # again, now that no other run can write here: one may have, between the first look and the lock
+        plan = _plan_write(out, manifest, frames, stream)
+        new = plan.fresh
+        _remove_debris(out, lock.previous)
+        mpath = out / "manifest.json"
+        fdirs = [out / "frames" / f"{i:06d}" for i in range(frames)]
+        done = plan.done
+        if not plan.fresh and plan.old_frames > manifest["frames"]:
+            manifest["frames"] = plan.old["frames"]
+            manifest["frame_seeds"] = plan.old["frame_seeds"]
+        # the manifest claims only the frames written so far (it grows frame by frame): an interrupted run or a
+        # resume that failed never leaves a manifest claiming frames that do not exist
+        final = dict(manifest)
+        # (a run stopped between a frame's rename and the manifest's update left one more frame than it claims:
+        # the complete frames on disk count too)
+        claimed = max(plan.old_frames, max((i + 1 for i in range(frames) if done[i]), default=0))
+        if claimed < final["frames"]:
+            manifest = {**final, "frames": claimed, "frame_seeds": final["frame_seeds"][:claimed]}
+        try:
+            # the manifest first: from now on the directory carries the dataset's marker
+            _json_dump_new(manifest, mpath, made)
+            _json_dump_new(sensor.intrinsics.to_open3d_json(), out / "intrinsics.json", made)
+            if not (out / "frames").is_dir():
+                (out / "frames").mkdir()
+                made.append(out / "frames")
+        except OSError as e:
+            raise DatasetError(f"cannot write the dataset to {out}: {e.strerror or e}") from None
+        written = skipped = 0
+        state = {} if stream else None
+        last_missing = max((i for i in range(frames) if not done[i]), default=-1)
         for i in range(frames):
             pose = scene.trajectory[i] if scene.trajectory else None
             if done[i]:
@@ -279,7 +448,12 @@ def write_dataset(scene, sensor, out_dir, frames: int = 1, seed: int = 0, progre
                     progress(i, frames, "skipped")
                 continue
             frame = sensor.capture(scene, seed=int(seed) + i, pose=pose, stream=state)
+            replaced = None
             try:
+                if os.path.lexists(fdirs[i]):                 # damaged: kept aside, never deleted
+                    replaced = _aside(fdirs[i])
+                    os.replace(fdirs[i], replaced)
+                lock.update(writing=[str(_frame_tmp(fdirs[i]).relative_to(out))])
                 write_frame(frame, fdirs[i], i)
             except OSError as e:
                 raise DatasetError(f"cannot write frame {i} to {fdirs[i]}: {e.strerror or e}") from None
@@ -291,32 +465,30 @@ def write_dataset(scene, sensor, out_dir, frames: int = 1, seed: int = 0, progre
                 except OSError as e:
                     raise DatasetError(f"cannot update {mpath}: {e.strerror or e}") from None
             if progress:
-                progress(i, frames, frame.summary())
-    except BaseException:
-        if fresh and written == 0:
-            _remove_new_dataset(out, created, fresh)
-        raise
-    return {"written": written, "skipped": skipped, "out": str(out)}
+                info = frame.summary()
+                if replaced is not None:
+                    info["replaced"] = str(replaced.relative_to(out))
+                progress(i, frames, info)
+        return {"written": written, "skipped": skipped, "out": str(out)}
+    finally:
+        with interrupts_deferred():
+            # a new dataset without a complete frame (its first frame failed or was interrupted): remove what
+            # this run created, newest first, and nothing else
+            leave_nothing = new and not any(_frame_complete(d) for d in _frames_on_disk(out / "frames").values())
+            if leave_nothing:
+                for p in reversed(made):
+                    try:
+                        p.rmdir() if p.is_dir() and not p.is_symlink() else p.unlink()
+                    except OSError:
+                        pass
+            lock.release(remove_lock_file=leave_nothing)
+            if leave_nothing:
+                _remove_dirs(made_dirs)
 
 
-def _remove_new_dataset(out: Path, created: list, fresh: bool) -> None:
-    """Undo a new dataset that has no complete frame: its manifest, intrinsics and frames folder, and
-    ``out`` itself if this run created it."""
-    if not fresh:
-        return
-    for name in ("manifest.json", "intrinsics.json"):
-        try:
-            (out / name).unlink(missing_ok=True)
-        except OSError:
-            pass
-    frames_dir = out / "frames"
-    try:
-        if frames_dir.is_dir() and not any((d / "frame.json").is_file() for d in frames_dir.iterdir()
-                                           if d.is_dir()):
-            shutil.rmtree(frames_dir, ignore_errors=True)
-    except OSError:
-        pass
-    for d in created:                          # deepest first: out, then the parents this run made
+def _remove_dirs(dirs) -> None:
+    """Remove ``dirs`` (deepest first), each only if empty: directories this run created."""
+    for d in dirs:
         try:
             d.rmdir()
         except OSError:
@@ -325,33 +497,42 @@ def _remove_new_dataset(out: Path, created: list, fresh: bool) -> None:
 
 @dataclass
 class Dataset:
-    """A dataset directory. ``len(ds)``, ``ds[i]`` and iteration give :class:`Frame` objects."""
+    """A dataset directory. ``len(ds)``, ``ds[i]`` and iteration give :class:`Frame` objects.
+
+    ``len(ds)`` is the number of frames the dataset holds: those its manifest claims (a frame on disk beyond
+    the claim, left by a run stopped between writing a frame and updating the manifest, counts too). Every
+    ``i`` in ``range(len(ds))`` is a valid index: a frame that is missing or damaged raises
+    :class:`DatasetError` naming the dataset and the frame (not IndexError, which is for indexes beyond the
+    dataset), and so does iteration when it reaches one; a resume (:func:`write_dataset`) captures it again."""
 
     path: Path
     manifest: dict
 
     def frame_dirs(self) -> list[Path]:
-        return sorted(p for p in (self.path / "frames").iterdir() if p.is_dir() and not p.name.startswith("."))
+        """The frame directories on disk, in order (a damaged dataset may lack some)."""
+        return [d for _, d in sorted(self._on_disk().items()) if d.is_dir()]
+
+    def _on_disk(self) -> dict:
+        try:
+            return _frames_on_disk(self.path / "frames")
+        except OSError as e:
+            raise DatasetError(f"dataset {self.path}: cannot list its frames ({e.strerror or e})") from None
 
     def __len__(self) -> int:
-        return len(self.frame_dirs())
+        return max(int(self.manifest.get("frames", 0)), max(self._on_disk(), default=-1) + 1)
 
     def __iter__(self):
-        for d in self.frame_dirs():
-            yield _read_frame(d)
+        for i in range(len(self)):
+            yield _read_frame(self.path, i)
 
     def __getitem__(self, i: int) -> Frame:
         """Frame ``i`` (negative: from the end, as for a list)."""
         i = int(i)
-        if i < 0:
-            dirs = self.frame_dirs()
-            if -i > len(dirs):
-                raise IndexError(f"frame {i} not in {self.path} ({len(dirs)} frames)")
-            return _read_frame(dirs[i])
-        d = self.path / "frames" / f"{i:06d}"
-        if not d.is_dir():
-            raise IndexError(f"frame {i} not in {self.path}")
-        return _read_frame(d)
+        n = len(self)
+        j = i + n if i < 0 else i
+        if not 0 <= j < n:
+            raise IndexError(f"frame {i} not in {self.path} ({n} frames)")
+        return _read_frame(self.path, j)
 
     @property
     def stream(self) -> bool:
@@ -363,21 +544,97 @@ class Dataset:
         return scene_from_dict(self.manifest["scene"], source=f"{self.path}/manifest.json")
 
 
-def _read_frame(d: Path) -> Frame:
-    meta = json.loads((d / "frame.json").read_text(encoding="utf-8"))
-    K = Intrinsics.from_dict(meta["intrinsics"])
-    load = lambda n: np.load(d / n) if (d / n).is_file() else None  # noqa: E731
-    inst = _imread16(d / "instance_id.png").astype(np.int32) if (d / "instance_id.png").is_file() else None
-    mat = _imread16(d / "material_id.png").astype(np.int32) if (d / "material_id.png").is_file() else None
-    truth = Truth(load("truth_depth_m.npy"), load("truth_range_m.npy"), load("truth_normals_cam.npy"), inst, mat)
-    images = {n: np.load(d / f"image_{n}.npy") for n in meta.get("images", [])}
-    return Frame(load("depth_m.npy"), _imread16(d / "invalid_reason.png"), K, np.asarray(meta["T_world_cam"]),
-                 truth, confidence=load("confidence.npy"), images=images, sensor=meta["sensor"],
-                 preset=meta["preset"], seed=meta["seed"], meta=meta.get("meta", {}))
+# the files every frame has (datasets written before frame.json recorded its files: the others where present)
+_REQUIRED = ("depth_m.npy", "truth_depth_m.npy", "invalid_reason.png")
+
+
+def _read_frame(root: Path, i: int) -> Frame:
+    d = root / "frames" / f"{i:06d}"
+    where = f"dataset {root}, frame {i}"
+    if not d.is_dir():
+        raise DatasetError(f"{where} is missing (no directory {d}); rerun the render to capture it again")
+    try:
+        meta = json.loads((d / "frame.json").read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise DatasetError(f"{where}: frame.json is missing (an incomplete frame)") from None
+    except (OSError, ValueError) as e:
+        raise DatasetError(f"{where}: frame.json cannot be read ({type(e).__name__}: {e})") from None
+    if not isinstance(meta, dict):
+        raise DatasetError(f"{where}: frame.json is not a JSON object")
+    files = meta.get("files")
+    if files is not None and not (isinstance(files, dict) and all(_plain_name(n) for n in files)):
+        raise DatasetError(f"{where}: frame.json's 'files' is damaged")
+    images = meta.get("images", [])
+    if not isinstance(images, list) or not all(isinstance(n, str) for n in images):
+        raise DatasetError(f"{where}: frame.json's 'images' is {images!r}, not a list of names")
+    data = {}
+    names = list(files) if files is not None else [n for n in (*_REQUIRED, *(f"image_{n}.npy" for n in images))]
+    for name in names:
+        try:
+            b = (d / name).read_bytes()
+        except FileNotFoundError:
+            raise DatasetError(f"{where}: {name} is missing") from None
+        except OSError as e:
+            raise DatasetError(f"{where}: {name} cannot be read ({e.strerror or e})") from None
+        if files is not None:
+            rec = files[name] if isinstance(files[name], dict) else {}
+            if len(b) != rec.get("bytes"):
+                raise DatasetError(f"{where}: {name} is damaged ({len(b)} bytes, frame.json records "
+                                   f"{rec.get('bytes')})")
+            if hashlib.sha256(b).hexdigest() != rec.get("sha256"):
+                raise DatasetError(f"{where}: {name} is damaged (its SHA-256 is not the one frame.json records)")
+        data[name] = b
+    if files is not None:
+        absent = [n for n in (*_REQUIRED, *(f"image_{n}.npy" for n in images)) if n not in data]
+        if absent:
+            raise DatasetError(f"{where}: frame.json records no {', '.join(absent)}")
+
+    def raw(name):
+        if name in data:
+            return data[name]
+        if files is None and (d / name).is_file():     # an optional file of a frame without a file list
+            try:
+                return (d / name).read_bytes()
+            except OSError as e:
+                raise DatasetError(f"{where}: {name} cannot be read ({e.strerror or e})") from None
+        return None
+
+    def npy(name):
+        b = raw(name)
+        if b is None:
+            return None
+        try:
+            return np.load(io.BytesIO(b), allow_pickle=False)
+        except (ValueError, OSError, EOFError) as e:
+            raise DatasetError(f"{where}: {name} is not a readable .npy array ({e})") from None
+
+    def png16(name):
+        b = raw(name)
+        if b is None:
+            return None
+        img = cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_UNCHANGED) if b else None
+        if img is None:
+            raise DatasetError(f"{where}: {name} is not a readable PNG image")
+        return img
+
+    inst, mat = png16("instance_id.png"), png16("material_id.png")
+    try:
+        K = Intrinsics.from_dict(meta["intrinsics"])
+        truth = Truth(npy("truth_depth_m.npy"), npy("truth_range_m.npy"), npy("truth_normals_cam.npy"),
+                      inst.astype(np.int32) if inst is not None else None,
+                      mat.astype(np.int32) if mat is not None else None)
+        return Frame(npy("depth_m.npy"), png16("invalid_reason.png"), K, np.asarray(meta["T_world_cam"]), truth,
+                     confidence=npy("confidence.npy"), images={n: npy(f"image_{n}.npy") for n in images},
+                     sensor=meta["sensor"], preset=meta["preset"], seed=meta["seed"], meta=meta.get("meta", {}))
+    except DatasetError:
+        raise
+    except (KeyError, TypeError, ValueError, AttributeError) as e:
+        raise DatasetError(f"{where}: frame.json or its arrays are damaged ({type(e).__name__}: {e})") from None
 
 
 def open_dataset(path) -> Dataset:
-    """Open a dataset directory written by :func:`write_dataset` / ``simsensors render``."""
+    """Open a dataset directory written by :func:`write_dataset` / ``simsensors render``. A directory that is
+    not one, or whose manifest is unreadable or of the wrong shape, raises :class:`DatasetError`."""
     p = Path(path)
     m = p / "manifest.json"
     if not m.is_file():
@@ -390,6 +647,9 @@ def open_dataset(path) -> Dataset:
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
         fmt = manifest.get("format") if isinstance(manifest, dict) else type(manifest).__name__
         raise DatasetError(f"{p}: unsupported dataset format {fmt!r}")
+    problem = _manifest_problem(manifest)
+    if problem:
+        raise DatasetError(f"{m} is damaged: {problem}")
     if not (p / "frames").is_dir():
         raise DatasetError(f"{p} has a manifest but no frames/ directory: an incomplete or damaged dataset")
     return Dataset(p, manifest)

@@ -7,7 +7,7 @@ first registered onto the monocular grid (:func:`register_depth`), as the Pepper
 320 x 240 depth onto the 640 x 480 colour image.
 
 FusionV2 (Bauer et al. 2019, IEEE Access 7, "Refining the fusion of Pepper robot and estimated depth
-maps", section IV; REFERENCE.md 4.1):
+maps", section IV):
 
 1. Uniform sampling of the depth cloud (one point per ``sample_voxel_m`` voxel, the point nearest the
    voxel centre) and the monocular points at the same pixels; the monocular cloud is aligned to the

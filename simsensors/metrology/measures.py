@@ -1,8 +1,10 @@
-"""The study's error measures (REFERENCE section 3).
+"""The study's error measures.
 
-Inputs and outputs are in metres; reports convert to millimetres. Notation follows the thesis:
-E_r sphere radius, E_s sphere spacing, E_d distance, E_f flat form, E_p concave profile, E_m
-multi-view fusion; plus the Pepper paper's planarity, distance-to-truth RMSE and density.
+Inputs and outputs are in metres; reports convert to millimetres. Notation follows the thesis (F. Čacký,
+"Creation of 3D model using common depth sensors and its limitations", bachelor's thesis, Czech Technical
+University in Prague, 2022, sections 3.3-3.7): E_r sphere radius, E_s sphere spacing, E_d distance, E_f flat
+form, E_p concave profile, E_m multi-view fusion; plus the Pepper paper's planarity, distance-to-truth RMSE
+and density (Bauer et al. 2019, IEEE Access 7, section V).
 """
 
 from __future__ import annotations
@@ -231,10 +233,11 @@ def flat_form_error(
     threshold_m : float, metres, optional
         RANSAC inlier threshold. Default: 3 robust sigmas (1.4826 MAD) of the residuals to a
         least-median-of-squares plane (:func:`~simsensors.metrology.fits.fit_plane_lmeds`, ``iterations``
-        hypotheses, same ``rng``), at least 1 micrometre. Until stop 9 the scale came from a plain
-        least-squares plane, which a far cluster tilts: 1 % of a board's points read 2-3 m behind (the D415
-        census matcher at 3 m) gave a 0.67 m threshold, RANSAC then took a plane through the board's
-        edge and E_f read 149 mm instead of about 11 mm (tests/metrology/test_measures.py).
+        hypotheses, same ``rng``), at least 1 micrometre. A plain least-squares plane would not do: a far
+        cluster tilts it, and with 1 % of a board's points read 2-3 m behind (the D415 census matcher at
+        3 m) it gave a 0.67 m threshold, RANSAC then took a plane through the board's edge and E_f read
+        149 mm instead of about 11 mm (``tests/metrology/test_measures.py::
+        test_flat_form_error_default_threshold_survives_a_far_cluster``).
     iterations : int
         RANSAC hypotheses.
     along : {"normal", "z"}

@@ -72,7 +72,8 @@ ICP_VOXEL_M = 0.002          # frame clouds are thinned to this grid before fram
 THESIS_MAX_CORR_M = 0.02     # ICP correspondence gate; consecutive poses of the scan are < 1 cm apart
 APPEND_RADIUS_M = 0.002      # a point is "new" when the scan has none this close; chosen (estimate) so a
                              # simulated D415 scan of the stomp-box pedal has a few thousand points, the
-                             # order the thesis reports (about 5000, REFERENCE 4.2 item 8)
+                             # order the thesis reports (4993 and 5561 points for the D415's two
+                             # presets, thesis section 5.5)
 TSDF_VOXEL_M = 0.001         # TSDF voxel of the Open3D pipeline
 TSDF_MARGIN_M = 0.01        # the TSDF volume extends this far beyond the artefact's points
 TSDF_MAX_RESOLUTION = 256   # voxels per side of the uniform TSDF volume (memory: 8 bytes each)
@@ -517,8 +518,8 @@ class ScanEvaluation:
         Final transform of the scan's coordinates into the mesh (world) frame.
     fitness : float
         Share of the registered scan points within the last ICP gate of the mesh surface (exact
-        distances; until stop 14 the distance to the nearest mesh sample, which on a mesh larger than the
-        samples' spacing allows marks even a perfect scan as unregistered).
+        distances: the distance to the nearest mesh sample would, on a mesh larger than the samples'
+        spacing allows, mark even a perfect scan as unregistered).
     registered : bool
         ``fitness >= 0.5``; False means the scan could not be registered to the reference.
     """

@@ -101,7 +101,7 @@ __all__ = ["C_M_PER_NS", "GEOMETRY_CHANNELS", "gate_response", "DEFAULT_LEDS", "
 
 C_M_PER_NS = 0.299792458  # speed of light in vacuum, m/ns (SI definition; air n ~ 1.0003 ignored)
 
-# Two LED banks beside the lens (the Basler ToF640 has 8 NIR LEDs at the front, REFERENCE.md section 2).
+# Two LED banks beside the lens (the Basler ToF640 has 8 NIR LEDs at the front; thesis section 2.7.2).
 # Positions and sizes are estimates from product photographs (4 LEDs in a column on each side).
 DEFAULT_LEDS = (
     {"centre_m": (-0.035, 0.0, 0.0), "size_m": (0.012, 0.040), "intensity_w_sr": 0.5},
@@ -542,7 +542,8 @@ def _edge_aware(cfg: dict, ch: dict, lin: list, guided: list, intrinsics) -> lis
     # a guided filter whose box is the edge-aware smoothing F: each channel is regressed on the first-hit range
     # over F's support, so a gradient of the indirect light along the surface (a board at incidence, lit
     # again by the floor and walls) is kept while the sample noise around it is averaged away; plain F
-    # flattened the 60 deg / 3 m board's multipath gradient (stop 15, NOTES.md). Linear in the channels.
+    # flattened the 60 deg / 3 m board's multipath gradient (measured on the study board; docs/physics.md,
+    # Basler ToF, "Rendering-only"). Linear in the channels.
     rng_m = np.where(pure, ch["hit_range"], np.nan)
     Ir = np.where(pure, rng_m - (np.nanmedian(rng_m) if pure.any() else 0.0), 0.0).astype(np.float32)
     eps = np.float32(cfg["denoise_eps_m"] ** 2)

@@ -1,8 +1,9 @@
 """Choosing and activating the Mitsuba variant, with a clear message when libLLVM is missing.
 
 Dr.Jit's LLVM backend loads the system libLLVM at run time. Debian 12's LLVM 14 is refused and LLVM 15
-miscompiles some kernels (``LLVM ERROR: Cannot select ... fmaximum``; MEASURED.md), so we look for
-libLLVM >= 16 ourselves and point ``DRJIT_LIBLLVM_PATH`` at it before Dr.Jit starts.
+miscompiles some kernels (``LLVM ERROR: Cannot select ... fmaximum``, measured with Dr.Jit 1.5: a projector
+emitter under the direct integrator), so we look for libLLVM >= 16 ourselves and point ``DRJIT_LIBLLVM_PATH``
+at it before Dr.Jit starts.
 """
 from __future__ import annotations
 
@@ -82,8 +83,8 @@ def active_variant() -> str | None:
 
 
 def set_thread_count(n: int) -> None:
-    """Cap Dr.Jit's worker thread pool at ``n`` threads (for parallel study workers; MEASURED.md:
-    Dr.Jit, Open3D and OpenCV each start a pool on all cores and oversubscribe the CPU together)."""
+    """Cap Dr.Jit's worker thread pool at ``n`` threads (for parallel study workers: Dr.Jit, Open3D and
+    OpenCV each start a pool on all cores and together oversubscribe the CPU, measured on a 2-core host)."""
     activate()  # libLLVM path first, so the backend starts the way render() would start it
     import drjit as dr  # deferred: as mitsuba above
     dr.set_thread_count(max(1, int(n)))

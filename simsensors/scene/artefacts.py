@@ -1,6 +1,7 @@
 """The study's artefacts as scene-object kinds, with exact machine-readable truth.
 
-Kinds registered here (REFERENCE.md section 1):
+Kinds registered here, the artefacts of the thesis (F. Čacký, "Creation of 3D model using common depth
+sensors and its limitations", bachelor's thesis, Czech Technical University in Prague, 2022, section 3.2):
 
 * ``sphere_holder`` - five spheres on seats whose planar layout is solved by least squares from the
   thesis' centre-to-centre distances (:func:`solve_holder_layout`), on posts standing on a base plate.
@@ -72,9 +73,9 @@ def _check_material(name: str, field: str) -> None:
 # ===================================================================================================
 # Sphere holder
 #: sphere centre heights above the holder's base (its bottom face, on the test bed), seats S1..S5
-#: (REFERENCE.md 1.1, thesis section 3.2.1)
+#: (thesis section 3.2.1)
 HOLDER_HEIGHTS_MM = (80.0, 60.0, 100.0, 90.0, 70.0)
-#: 3-D centre-to-centre distances when the spheres sit on the holder (REFERENCE.md 1.1, thesis table 3.1)
+#: 3-D centre-to-centre distances when the spheres sit on the holder (thesis table 3.1)
 HOLDER_DISTANCES_MM = np.array([[0, 127, 176, 255, 350],
                                 [127, 0, 107, 200, 255],
                                 [176, 107, 0, 100, 178],
@@ -136,7 +137,8 @@ def solve_holder_layout(heights_mm=HOLDER_HEIGHTS_MM, distances_mm=HOLDER_DISTAN
     return {
         "description": "Sphere holder seat layout solved by least squares over the 10 centre distances "
                        "(simsensors.scene.artefacts.solve_holder_layout; regenerate with artefacts/make_artefacts.py)",
-        "source": "REFERENCE.md 1.1 (thesis table 3.1 and section 3.2.1)",
+        "source": "thesis table 3.1 and section 3.2.1 (F. Čacký, Creation of 3D model using common depth sensors "
+                  "and its limitations, bachelor's thesis, Czech Technical University in Prague, 2022)",
         "frame": "model frame of the holder: z up from the holder's bottom face (the test-bed plane), "
                  "S1 -> S5 along +x, origin at the centre of the seats' bounding box; millimetres",
         "seats": [{"seat": f"S{k + 1}", "x_mm": round(float(P[k, 0]), 6), "y_mm": round(float(P[k, 1]), 6),
@@ -174,7 +176,7 @@ def _cylinder_mesh(radius, z0, z1, x=0.0, y=0.0, sections=48):
 @register_kind("sphere_holder")
 @dataclass(frozen=True)
 class SphereHolder(SceneObject):
-    """Five spheres on the holder of REFERENCE.md 1.1.
+    """Five spheres on the holder of the thesis (section 3.2.1, table 3.1).
 
     Each sphere rests on the rim of a post of radius ``post_radius_m``. The rims are at the heights that put
     spheres of the set's nominal diameter (``sphere_diameter_m``) at the centre heights of the table; a
@@ -186,8 +188,10 @@ class SphereHolder(SceneObject):
 
     material: str = "pla_grey"
     sphere_set: str = "iron"
-    sphere_diameter_m: float = 0.030          # REFERENCE 1.1: 30 mm iron and wood spheres
-    aluminium_diameter_m: float = 0.040       # REFERENCE 1.1: 40 mm aluminium sphere
+    # thesis section 3.2.1 gives diameters (its fig. 3.2 and section 4.4 say radius): 30 mm iron and wood
+    # spheres, a 40 mm aluminium sphere
+    sphere_diameter_m: float = 0.030
+    aluminium_diameter_m: float = 0.040
     aluminium_seat: int = 3                   # which seat the aluminium sphere takes (not stated; estimate)
     post_radius_m: float = 0.006              # estimate
     base_thickness_m: float = 0.012           # estimate
@@ -348,7 +352,7 @@ def _rect(cx, cy, hx, hy, z) -> np.ndarray:
 @dataclass(frozen=True)
 class CutoutCuboid(SceneObject):
     """Block ``size_m`` (x, y, height) with a ``pocket_m`` (width along x, length along y) cut of
-    ``pocket_depth_m`` in the middle of its top face (REFERENCE.md 1.3; depth not stated: default 10 mm)."""
+    ``pocket_depth_m`` in the middle of its top face (thesis section 3.2.3; depth not stated: default 10 mm)."""
 
     n_parts = 1
 
@@ -447,9 +451,9 @@ def sample_cuboid_top(truth: dict, spacing_m: float = 0.0005):
 @dataclass(frozen=True)
 class PedalParams:
     """Parametric stomp-box, millimetres (model frame: z up, x along the length, origin at the centre of
-    the footprint). Defaults: a Hammond 1590B-size die-cast box (112 x 60 x 31 mm, REFERENCE.md 1.4) with
-    three knobs near one end, a 3PDT foot switch near the other, an LED between, in/out jacks on the long
-    sides and a DC jack on the knob-end wall (typical layout; estimate)."""
+    the footprint). Defaults: a Hammond 1590B-size die-cast box (112 x 60 x 31 mm; the thesis, section 3.2.4,
+    gives no size) with three knobs near one end, a 3PDT foot switch near the other, an LED between, in/out
+    jacks on the long sides and a DC jack on the knob-end wall (typical layout; estimate)."""
 
     length: float = 112.0
     width: float = 60.0

@@ -12,8 +12,7 @@ from .errors import SceneError
 __all__ = ["Table", "REQUIRED"]
 
 #: the largest coordinate or length (metres) a scene may hold: the renderer computes in float32, whose
-#: spacing at 1e5 m is about 8 mm, and a value of 1e30 rendered nothing without a word (bad-input audit,
-#: stop 17)
+#: spacing at 1e5 m is about 8 mm, and a value of 1e30 renders nothing without a word
 MAX_LENGTH_M = 1e5
 #: the smallest positive length (metres) of an object: below a micrometre it is a typo (float32 spacing near
 #: 1 m is 6e-8 m, so such an object cannot be told from its neighbourhood)

@@ -15,10 +15,11 @@ Names (stable)::
 
 Conventions: the sensor sits at the world origin looking along +z (OpenCV axes, y down). Table-top shots
 (cuboids, pedal) have the test-bed plane at z = distance, so world "up" is -z there; sphere shots put the
-holder's top (its highest sphere's top) at z = distance, as REFERENCE 1.1 defines their distance ("holder top
-to sensor"), with the test bed one holder height further. Board and wall shots have the front face centre at
-(0, 0, distance) on the optical axis, turned about the vertical (world y) axis by the incidence angle, and the
-floor ``floor_drop_m`` below the axis (world "up" is -y there).
+holder's top (its highest sphere's top) at z = distance, with the test bed one holder height further. That
+reading of the sphere distance is this project's: the thesis (section 4.4) states the sphere distances in the
+same words as the cuboid ones (section 4.6), from the top of the test bed to the camera. Board and wall shots
+have the front face centre at (0, 0, distance) on the optical axis, turned about the vertical (world y) axis by the
+incidence angle, and the floor ``floor_drop_m`` below the axis (world "up" is -y there).
 
 Every scene dict carries ``meta`` with study, experiment, artefact, material, distance_mm, angle_deg,
 pocket, sphere_set (None where a key does not apply) and, for planar targets, the ROI the measures use.
@@ -35,7 +36,7 @@ from .artefacts import SphereHolder
 __all__ = ["STUDY", "generated_scenes", "scene_names", "room_lights", "table_lights"]
 
 # ---------------------------------------------------------------------------------------------------
-# The study definition (REFERENCE.md sections 1 and 4; thesis chapter 4; Pepper paper section 5)
+# The study definition (thesis sections 3.2 and 4.4-4.7; Bauer et al. 2019, IEEE Access 7, section V)
 STUDY = {
     "thesis": {
         "spheres": {"sphere_sets": ["iron", "iron_aluminium", "wood"], "distances_mm": [500, 600, 700, 800]},
@@ -143,8 +144,9 @@ def _planar(size_m, d: float, angle_deg: float) -> dict:
 # ---------------------------------------------------------------------------------------------------
 # scene builders
 def spheres_scene(sphere_set: str, d_mm: int) -> dict:
-    # REFERENCE 1.1: the sphere distances are "holder top to sensor", so the holder's highest point (the top
-    # of its highest sphere) is at z = distance and its base, on the test bed, one holder height further.
+    # the sphere distance is taken from the holder top to the sensor (this project's reading; see the module
+    # docstring), so the holder's highest point (the top of its highest sphere) is at z = distance and its
+    # base, on the test bed, one holder height further.
 
     d = d_mm / 1000.0
     base = d + SphereHolder(sphere_set=sphere_set).top_height_m

@@ -56,8 +56,8 @@ STUDY_MATERIALS = (
         # 5.5-10 /mm scattering coefficients that a Kubelka-Munk analysis of VIS-NIR reflectance gives for
         # aspen and black spruce, falling towards long wavelengths (J. Near Infrared Spectrosc. 22, 2014,
         # doi 10.1255/jnirs.1174, abstract; a K-M S of 5.5 /mm read as mu_s' = 4/3 S would be 7.3 /mm, so 5.5
-        # is the translucent end). Until stop 6 it was 2 /mm, recalled from time-resolved measurements of
-        # dry softwood (Kienle et al. 2008; D'Andrea et al. 2008), never checked; that value made a ToF read
+        # is the translucent end). The earlier value, 2 /mm, recalled from time-resolved measurements of
+        # dry softwood (Kienle et al. 2008; D'Andrea et al. 2008) and never checked, made a ToF read
         # the board 8.6 mm far, which the thesis' good ToF board distance at 0.5 m rules out (with the
         # albedo-consistent mu_a it allows mu_s' >= 3.2 /mm: tools/wood_tof_delay.py).
         # The absorption is not taken from a paper but set so that the dipole's total diffuse reflectance

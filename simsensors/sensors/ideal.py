@@ -14,15 +14,15 @@ import numpy as np
 from ..frame import Frame, Invalid, Truth
 from ..render.request import Imager, RenderRequest, raw
 from ..scene.camera import Intrinsics
-from .base import Sensor, check_rules, count, finite, fov, non_negative, positive
+from .base import Sensor, check_rules, finite, fov, image_side, non_negative, positive, samples
 
 __all__ = ["IdealSensor"]
 
 
 @dataclass(frozen=True)
 class IdealParams:
-    width: int = count(640)
-    height: int = count(480)
+    width: int = image_side(640)
+    height: int = image_side(480)
     fov_x_deg: float = fov(60.0)      # arbitrary default; set any FOV or explicit intrinsics
     fov_y_deg: float | None = fov(None)   # None: square pixels
     fx: float | None = positive(None)
@@ -32,11 +32,11 @@ class IdealParams:
     min_range_m: float = non_negative(0.0, below="max_range_m")
     max_range_m: float = positive(float("inf"), inf_ok=True)   # inf: no far limit
     rgb: bool = False                  # also render a colour image (path tracer, scene lights)
-    rgb_spp: int = count(16)
+    rgb_spp: int = samples(16)
     # the colour image through the renderer's Monte Carlo denoiser (simsensors.render.denoise), as the D415's
     # and the OAK-D-Lite's colour images are, so a colour ROI of the ideal sensor is cut from the same kind of
-    # image as the cameras' (the ROI procedure's own share); False: the raw path trace (16 spp in the study
-    # rooms: tens of % noise per pixel, NOTES.md)
+    # image as the cameras' (the ROI procedure's own share); False: the raw path trace (measured: 16 spp in
+    # the study rooms leave tens of % noise per pixel)
     rgb_denoise: bool = True
 
     def __post_init__(self):

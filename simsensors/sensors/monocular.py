@@ -17,7 +17,8 @@ that mirrors what the network does, and each parameter is calibrated against a p
    so the foreground "trails" into the background.
 4. **Low-frequency bias**: a smooth random relative error field (``lowfreq_sigma``, correlation
    ``lowfreq_corr_px``) that bends planar regions slightly. Calibrated so that the planarity of the
-   whiteboard (REFERENCE.md 4.1, FCRN column: 12-69 mm, about 1-3 % of the distance) is met on average.
+   whiteboard (Bauer et al. 2019, IEEE Access 7, table 1, FCRN column: 12-69 mm, about 1-3 % of the
+   distance) is met on average.
 5. **Texture copy**: high-pass image luminance leaks into depth with relative gain ``texture_gain``
    (a known CNN artefact; estimate; it is what makes planarity depend on "visual features").
 6. **Per-image scale and offset** (the scale ambiguity of a single image, resolved by the training
@@ -26,7 +27,7 @@ that mirrors what the network does, and each parameter is calibrated against a p
    regression of the predicted scale towards a typical indoor depth ``D_prior``: near scenes are
    predicted too far, far ones too near. Calibration (documented in :data:`CALIBRATION`):
 
-   * whiteboard distance errors (REFERENCE.md 4.1 table 2, FCRN: +43 % at 1 m ... -22 % at 3.5 m of
+   * whiteboard distance errors (Bauer et al. 2019 table 2, FCRN: +43 % at 1 m ... -22 % at 3.5 m of
      RMSE to the true plane) give ``gamma = 0.52`` and ``D_prior = 2.1 m`` from the two extremes and a
      residual log-scale spread of about 0.08 over the other four distances;
    * NYU v2 (Laina et al. 2016: AbsRel 0.127, RMSE 0.573 m, delta < 1.25 = 0.811) needs a total
@@ -60,8 +61,8 @@ from ..depth_scores import depth_metrics
 from ..frame import Frame, Truth
 from ..render.request import Imager, RenderRequest
 from ..scene.camera import Intrinsics
-from .base import (Sensor, check_rules, count, finite, non_negative, positive, seed_sequence, unit_interval,
-                   vector)
+from .base import (Sensor, check_rules, finite, image_side, non_negative, positive, samples, seed_sequence,
+                   unit_interval, vector)
 
 __all__ = ["Monocular", "MonocularParams", "CALIBRATION", "nyu_like_metrics", "load_tiny_model",
            "save_tiny_model", "TinyModel", "OnnxModel", "load_model"]
@@ -69,13 +70,14 @@ __all__ = ["Monocular", "MonocularParams", "CALIBRATION", "nyu_like_metrics", "l
 #: Where the default parameters come from (see the module docstring).
 CALIBRATION = {
     "scale_compression": "0.52 from the FCRN whiteboard distance errors at 1.0 m (+43 %) and 3.5 m (-22 %), "
-                         "REFERENCE.md 4.1 table 2 (sign assumed: near over-, far under-estimated)",
+                         "Bauer et al. 2019, IEEE Access 7, table 2 (sign assumed: near over-, far "
+                         "under-estimated)",
     "scale_prior_depth_m": "2.1 m from the same two points",
     "log_scale_sigma": "0.07: with the compression on NYU's per-image median depth spread (0.3 in log: "
                        "estimate) and links 2-5, nyu_like_metrics gives AbsRel 0.129, delta<1.25 0.811, RMSE "
                        "0.52 m (NYU v2, Laina et al. 2016: 0.127, 0.811, 0.573 m); whiteboard residual ~0.08",
-    "lowfreq_sigma": "0.022 so that the whiteboard planarity averages ~1.7 % of the distance (REFERENCE.md "
-                     "4.1 table 1, FCRN: 22, 12, 20, 69, 63, 48 mm at 1-3.5 m)",
+    "lowfreq_sigma": "0.022 so that the whiteboard planarity averages ~1.7 % of the distance (Bauer et al. "
+                     "2019, IEEE Access 7, table 1, FCRN: 22, 12, 20, 69, 63, 48 mm at 1-3.5 m)",
     "output_size": "FCRN output 160 x 128 for a 304 x 228 input (Laina et al. 2016); 160 x 120 for 4:3",
     "trail": "estimate from the Pepper paper fig. 6 (qualitative)",
     "texture_gain": "estimate",
@@ -84,13 +86,13 @@ CALIBRATION = {
 
 @dataclass(frozen=True)
 class MonocularParams:
-    width: int = count(640)              # Pepper's colour grid the paper evaluates on (REFERENCE.md 2)
-    height: int = count(480)
+    width: int = image_side(640)         # Pepper's colour grid the paper evaluates on (Bauer et al. 2019, sec. V)
+    height: int = image_side(480)
     fx: float = positive(525.0)          # Pepper paper sec. V (same intrinsics as the depth registration)
     fy: float = positive(525.0)
     cx: float = finite(319.5)
     cy: float = finite(239.5)
-    rgb_spp: int = count(8)              # colour render samples per pixel (path tracer; only texture copy uses it)
+    rgb_spp: int = samples(8)            # colour render samples per pixel (path tracer; only texture copy uses it)
     output_size: tuple = vector(2, (160, 120), lo=2)  # network output grid (W, H); see CALIBRATION
     trail_length_px: float = non_negative(14.0)  # decay length of the trailing artefact at 640 px (estimate)
     trail_strength: float = unit_interval(0.5)  # share of the foreground depth at the edge (estimate)

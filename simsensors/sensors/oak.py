@@ -22,7 +22,7 @@ Physical chain and which observed effect comes from which link
 Constants and their sources
 ---------------------------
 * 640 x 480, HFOV 73 deg (VFOV 58 deg), baseline 75 mm, global-shutter mono pair: Luxonis OAK-D-Lite
-  documentation (REFERENCE 2; thesis table 2.1). Square pixels from 73 deg give 58.0 deg vertically.
+  documentation (the FOV also in thesis table 2.1). Square pixels from 73 deg give 58.0 deg vertically.
 * Versions: the presets came with the post-processing filters in depthai-core PR 274 (merged December 2021)
   and kept their values until PR 1121 (September 2024); the thesis (2022, presets and filters) ran a 2.x
   release in between. The stored sources bracket it: a depthai-shared ``RawStereoDepthConfig.hpp`` from
@@ -60,7 +60,8 @@ Constants and their sources
   x < 62 px) read about 2.5 m too far, which moves the mean depth 27.5 mm (5.5 %) far while the median
   error is -1 mm; ``invalidate_edge_px=95`` (the search range; applied to the engine's disparity, before
   the spatial filter, whose 2 px hole filling may then reach back into the band) removes them (mean error 0.5 mm). The
-  study keeps the device default; this band is why the OAK-D-Lite's E_d at 0.5 m misses REFERENCE 4.2 item 5a.
+  study keeps the device default; this band is why the OAK-D-Lite's E_d at 0.5 m misses finding 5a (thesis
+  section 5.3.1).
 * Depth from disparity: ``z = f b / d`` (depthai-python ``stereo_depth.rst``, "Calculate depth using
   disparity map"), output as uint16 millimetres. The model uses its own exact f and b (a perfectly
   calibrated unit). DepthAI as of January 2022 took f from the *spec* HFOV and b from the spec
@@ -79,13 +80,14 @@ Constants and their sources
   (``CostMatching.LinearEquationParameters``), and SGM penalties that fall with the intensity step between
   neighbouring pixels, ``P1 = min(250, 250 / dI)``, ``P2 = min(255, 500 / dI)`` (the 256-entry
   ``default{Horizontal,Vertical}PenaltyCosts`` tables of depthai-shared 2.1x; later versions expose the
-  numerators P1 250 / P2 500 as scalars). The stop-1 conversion above ("beta 2 -> 2 x Hamming") misreads
-  the shift: in Hamming units the constant-penalty equivalent is P1 500 / P2 1000. Estimates kept: 4 paths,
-  parabola sub-pixel on the aggregated cost, confidence = ZNCC of the matched windows (DepthAI does not
-  document its confidence formula). Measured (oak_units in docs/probes.md, 6 cuboid shots x 2 presets, 8 spp):
-  the adaptive penalties keep the cuboid top (pocket points in 10 of 12 shots, shared engine 5 of 12) but then measure
-  the 10 mm pocket at 7-10 mm in 8 of 12 (shared: 9-19 mm in 5 of 12): the device link makes the pocket *more*
-  separable, so it is opt-in until the cuboid scene (pocket depth unknown in the source, REFERENCE 1.3) is settled.
+  numerators P1 250 / P2 500 as scalars). The shared engine's P1 125 / P2 250 above come from an earlier
+  conversion ("beta 2 -> 2 x Hamming") that misreads the shift: in Hamming units the constant-penalty
+  equivalent is P1 500 / P2 1000. Estimates kept: 4 paths, parabola sub-pixel on the aggregated cost,
+  confidence = ZNCC of the matched windows (DepthAI does not document its confidence formula). Measured
+  (oak_units in docs/probes.md, 6 cuboid shots x 2 presets, 8 spp): the adaptive penalties keep the cuboid
+  top (pocket points in 10 of 12 shots, shared engine 5 of 12) but then measure the 10 mm pocket at 7-10 mm
+  in 8 of 12 (shared: 9-19 mm in 5 of 12): the device link makes the pocket *more* separable, so it is opt-in
+  until the cuboid scene (pocket depth not stated in the thesis, section 3.2.3) is settled.
 * Sub-pixel (``subpixel``, default off as in DepthAI; ``subpixel_fractional_bits`` 3 when on): with sub-pixel
   off the matcher's winner is output as an integer and the filters work in whole levels. Measured
   (oak_units in docs/probes.md, high density, seed 0, 8 spp; on -> off): board 0 deg at 2 m E_f 7.1 -> 0.0 mm (one
@@ -103,15 +105,15 @@ Constants and their sources
 Render noise (measured: oak_view_noise, render_noise_check in docs/probes.md)
 ---------------------------------------------------------------------------------
 The passive pair is lit by the room lights only, and a path tracer at a study's few samples per pixel leaves
-Monte Carlo noise of light sampling far above the device's own image noise (stop-1 renderer: left vs the
-right image warped by the true disparity 101 DN (10-bit) on the wood board at 0.5 m at 8 spp and 51 DN at
-32 spp, against 8.7 DN of sensor shot + read noise; 37 % of the mean per pixel on the board at 3 m). That
-noise differs between the views and dominated every OAK figure (E_f high density, 0 deg, board 0.5 / 3 m,
-wall 0.5 / 1 m: 280 / 182 / 121 / 3.5 mm at 8 spp, 109 / 30 / 19 / 1.2 mm at 128 spp). The pair is now
-rendered with ``denoise`` (albedo demodulation and an edge-aware shading filter,
-:mod:`simsensors.render.denoise`) and textures prefiltered to the pixel footprint: per-pixel Monte Carlo
-noise about 2-3 % of the mean at 8 spp (was 37-50 %), so the sensor's shot and read noise and the scene's
-texture decide the matching, as on the device. Stop 5: a multi-jittered sampler (one jittered sample per
+Monte Carlo noise of light sampling far above the device's own image noise (the path tracer without the
+denoiser and the prefiltered textures below: left vs the right image warped by the true disparity 101 DN
+(10-bit) on the wood board at 0.5 m at 8 spp and 51 DN at 32 spp, against 8.7 DN of sensor shot + read
+noise; 37 % of the mean per pixel on the board at 3 m). That noise differs between the views and dominated
+every OAK figure (E_f high density, 0 deg, board 0.5 / 3 m, wall 0.5 / 1 m: 280 / 182 / 121 / 3.5 mm at 8
+spp, 109 / 30 / 19 / 1.2 mm at 128 spp). The pair is therefore rendered with ``denoise`` (albedo demodulation and an
+edge-aware shading filter, :mod:`simsensors.render.denoise`) and textures prefiltered to the pixel footprint: per-pixel
+Monte Carlo noise about 2-3 % of the mean at 8 spp (was 37-50 %), so the sensor's shot and read noise and the scene's
+texture decide the matching, as on the device. A multi-jittered sampler (one jittered sample per
 stratum, so the sub-pixel texture and the light's area are integrated with less variance) at 4 spp leaves
 less noise than the independent sampler at 8 spp in about half the render time (``tools/oak_sampler_noise.py``,
 left image against a 128 spp render, central half of the artefact):
@@ -140,8 +142,8 @@ import numpy as np
 
 from ..frame import Invalid
 from . import postprocess as pp
-from .base import (Sensor, at_least, check_rules, count, finite, fov, in_range, non_negative, one_of, open_unit,
-                   percent, positive, unit_interval, vector)
+from .base import (Sensor, at_least, check_rules, count, finite, fov, image_side, in_range, non_negative, one_of,
+                   open_unit, percent, positive, samples, unit_interval, vector)
 from .imager import ImagerModel
 from .stereo import MatcherParams, StereoSensor, disparity_to_depth
 from .stereo_core import MatchResult, _lr_consistent, _zncc, census_transform, match, sgm_disparities
@@ -152,8 +154,8 @@ __all__ = ["OakDLite", "OakDLiteParams", "PRESETS", "oak_match", "census_mean", 
 @dataclass(frozen=True)
 class OakDLiteParams:
     # -- geometry (Luxonis OAK-D-Lite docs) --
-    width: int = count(640)
-    height: int = count(480)
+    width: int = image_side(640)
+    height: int = image_side(480)
     fov_x_deg: float = fov(73.0)
     baseline_m: float = positive(0.075)
     # -- rendering --
@@ -162,7 +164,7 @@ class OakDLiteParams:
     # (module docstring "Render noise": render noise 1.4 / 3.8 / 2.1 % of the mean on the board at 1 / 3 m
     # and the wall at 1 m, against 2.0 / 6.0 / 3.8 % for the independent sampler at 8 spp, in 0.57 x the
     # render time; tools/oak_sampler_noise.py)
-    spp: int = count(4)
+    spp: int = samples(4)
     integrator: str = "direct"
     denoise: bool = True
     sampler: str = "multijitter"
@@ -187,7 +189,7 @@ class OakDLiteParams:
     census_window: tuple = vector(2, (7, 9), positive=True)
     num_disparities: int = at_least(16, 96)      # DepthAI: 96 levels without extended disparity
     block_size: int = count(1)                   # DepthAI matches per pixel (census cost, no block sum)
-    # shared engine, Hamming units. Stop-1 value from a misread of depthai-core's cost equation (the cost is
+    # shared engine, Hamming units. The value comes from a misread of depthai-core's cost equation (the cost is
     # CTC/2, so P1 250 / P2 500 would be 500 / 1000 here; see the module docstring); kept: not re-validated
     p1: float = non_negative(125.0)
     p2: float = non_negative(250.0)
@@ -240,13 +242,13 @@ class OakDLiteParams:
     max_range_m: float = positive(19.1)          # thesis table 2.1: ideal range 0.20-19.1 m
     # -- optional registration to the RGB camera --
     align_to_rgb: bool = False
-    rgb_width: int = count(640)
-    rgb_height: int = count(480)
+    rgb_width: int = image_side(640)
+    rgb_height: int = image_side(480)
     rgb_fov_x_deg: float = fov(69.0)             # Luxonis docs: IMX214 colour camera HFOV ~69 deg
     rgb_offset_m: tuple = vector(3, (0.0375, 0.0, 0.0))  # Luxonis docs: colour camera centred between the mono pair
     # render setting (not a device figure): samples of the colour image, which align_to_rgb renders as
     # frame.images["rgb"] (denoised direct light) for colour segmentation
-    rgb_spp: int = count(8)
+    rgb_spp: int = samples(8)
 
     def __post_init__(self):
         check_rules(self)

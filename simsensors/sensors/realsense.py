@@ -8,7 +8,7 @@ Physical chain and which observed effect comes from which link
   band (their ``nir_fraction``). The dot pitch sets the smallest patch that carries enough pattern for a
   matching window: a narrow pocket (10 mm at 0.5-0.8 m is 12-20 px) holds two to three dots across at the
   modelled pitch (0.3 deg, about 6 px), which the model still resolves; the thesis' D415 did not
-  (REFERENCE 4.2 item 7). The pitch is not calibrated (Intel gives about 5000 dots for the D435's
+  (finding 7c; thesis section 5.4.1). The pitch is not calibrated (Intel gives about 5000 dots for the D435's
   projector and only "more" for the D415's two AMS Heptagon projectors).
 * **Surface.** The materials' NIR appearance: matte surfaces return the dots diffusely; shiny metal
   (iron, aluminium spheres) returns them through a glossy lobe so the two imagers see different
@@ -17,10 +17,11 @@ Physical chain and which observed effect comes from which link
   profile, :mod:`simsensors.render.subsurface`; half the power within 0.39 mm, 90 % within 1.6 mm), so
   on the board and the wooden spheres the dots carry a halo and lose contrast, most where a pixel is small
   on the surface (near). Measured on the study board at 0 deg, high accuracy, seed 0, central half
-  (``d415_subsurface_probe`` in docs/probes.md, mu_s' 5.5 /mm): depth sd 0.40 -> 0.48 mm
-  at 0.5 m, 1.06 -> 1.15 mm at 1 m (stop 6, mu_s' 2 /mm: 0.70 and 1.49 mm). Concrete and paint are left opaque: in the
-  full study the D415's E_f on the wall is 0.71 of that on the board at mu_s' 5.5 /mm (stop 7; 0.60 at mu_s' 2 /mm, 0.75
-  with wood opaque, 0.57 with the stop-5 coefficients), REFERENCE 4.2 item 4 (needs <= 0.67).
+  (``d415_subsurface_probe`` in docs/probes.md, mu_s' 5.5 /mm): depth sd 0.40 -> 0.48 mm at 0.5 m, 1.06 ->
+  1.15 mm at 1 m (with the earlier, more translucent mu_s' 2 /mm: 0.70 and 1.49 mm). Concrete and paint are
+  left opaque: in one full study the D415's E_f on the wall is 0.71 of that on the board at mu_s' 5.5 /mm
+  (0.60 at mu_s' 2 /mm, 0.75 with wood opaque, 0.57 with the first translucent-wood coefficients), against
+  finding 4a (thesis section 5.2.2; its criterion needs <= 0.67).
 * **Imager.** Two NIR images (1280 x 720; the OV2740's rolling shutter is not modelled, the scenes are
   static): exposure (auto exposure on the mean intensity), gain, shot and read noise, saturation, 10-bit
   quantisation, lens blur. The projector is a laser, so each imager also sees its own speckle on the dots
@@ -30,27 +31,30 @@ Physical chain and which observed effect comes from which link
   render meets Intel's subpixel RMS of about 0.08 px (tools/d415_subpixel_rms.py; 0.039 px without speckle).
 * **Rendering the pair.** A real pixel integrates the dot light over its area; the renderer estimates that
   integral from 4 samples per pixel (multi-jittered), and whatever it misses is image noise independent
-  between the two imagers. Two terms were far above the device's own noise until stop 3: the light
-  selection (the direct integrator picked the projector, about 99 % of the IR signal, for only a third of
-  the samples; ``projector_sampling_weight`` 100 fixes that: subpixel RMS 0.28 -> 0.096 px at 4 spp without
-  speckle) and the dots' shape (one 0.1 deg bitmap pixel under bilinear lookup, a tent with kinks: 0.104
-  px at 4 spp against 0.060 px with Gaussian spots of the same size, ``dot_fwhm_deg``, on a 0.025 deg
-  bitmap). What remains at 4 spp: 0.090 px with the speckle against 0.080 px converged, so the study's
-  D415 is about 1.13x noisier than the device; raise ``spp`` for device-level noise.
+  between the two imagers. Two terms of it would be far above the device's own noise: the light
+  selection (with equal weights the direct integrator picks the projector, about 99 % of the IR signal,
+  for only a third of the samples; ``projector_sampling_weight`` 100 fixes that: subpixel RMS 0.28 -> 0.096
+  px at 4 spp without speckle) and the dots' shape (a dot as one 0.1 deg bitmap pixel under bilinear lookup
+  is a tent with kinks: 0.104 px at 4 spp against 0.060 px with Gaussian spots of the same size,
+  ``dot_fwhm_deg``, on a 0.025 deg bitmap). What remains at 4 spp: 0.090 px with the speckle against 0.080
+  px converged, so the study's D415 is about 1.13x noisier than the device; raise ``spp`` for device-level
+  noise.
 * **Processing.** :func:`~simsensors.sensors.stereo.match`: a census cost (Hamming distance of 7 x 9
   census transforms, box-summed over the 9 x 9 block), semi-global aggregation, uniqueness (second
   peak), left-right check, texture threshold, sub-pixel, speckle removal. The census is the D4's: every
   librealsense preset sets a 9 x 9 census window (``presets.cpp``, ``census.uDiameter/vDiameter``). It
   compares each pixel with its neighbours only, so it is blind to a brightness difference between the two
-  views, which glossy metal makes (the two imagers see its lobe from 55 mm apart). Until stop 9 the
-  default was OpenCV's StereoSGBM cost (Birchfield-Tomasi differences of x-Sobel images), which such a
-  difference misleads: the iron spheres at 0.8 m read partly as holder and the pedal scan drifted (the
-  stop-10 closing note and NOTES.md give the figures; ``matcher_cost="sad"`` keeps the old cost). The
+  views, which glossy metal makes (the two imagers see its lobe from 55 mm apart). OpenCV's StereoSGBM
+  cost (Birchfield-Tomasi differences of x-Sobel images; ``matcher_cost="sad"``, the earlier default) is
+  misled by such a difference: with it the iron spheres at 0.8 m read partly as holder and the pedal scan
+  drifted (the mechanism: ``tests/test_stereo.py::
+  test_census_cost_ignores_a_brightness_change_between_the_views_sad_does_not``). The
   D4 combines its census with a windowed SAD (librealsense HDAD ``lambdaCensus`` / ``lambdaAD``, e.g. 6 /
   751 for High Accuracy, an AD-Census cost as in Mei et al. 2011) and aggregates over adaptive support
   regions (the RSVC / RCTC groups) before a scan-line optimisation with colour-dependent penalties (SLO);
   none of that is modelled: the cost's units are undocumented, and a prototype that read lambdaAD
-  as the 9 x 9 SAD of 8-bit values made the wooden spheres at 0.8 m worse (E_r 2.4 -> 6.3 mm, NOTES.md).
+  as the 9 x 9 SAD of 8-bit values made the wooden spheres at 0.8 m worse (measured: E_r 2.4 -> 6.3 mm) and
+  was not kept.
   The presets map librealsense's visual presets onto these thresholds; then librealsense
   post-processing in the disparity domain (spatial, temporal) and hole filling in depth.
   The temporal filter keeps its state across the frames of a stream (``capture_stream``; one filter
@@ -93,7 +97,7 @@ Physical chain and which observed effect comes from which link
 Constants and their sources
 ---------------------------
 * Resolution 1280 x 720, depth FOV 65 x 40 deg, baseline 55 mm, projector FOV 67 x 41 deg, the left
-  imager as the depth origin: Intel RealSense D400 series datasheet (REFERENCE 2; thesis table 2.1).
+  imager as the depth origin: Intel RealSense D400 series datasheet (the FOV also in thesis table 2.1).
   Square pixels from the 65 deg HFOV give 39.4 deg vertically (datasheet tolerance +-1 deg).
 * Presets (librealsense ``src/ds/advanced_mode/presets.cpp``): second-peak threshold default 325,
   High Accuracy 647, High Density 222; left-right agreement threshold 24 / 10 / 18; neighbour threshold
@@ -119,8 +123,8 @@ import numpy as np
 
 from ..render.request import ProjectorEmitter
 from . import postprocess as pp
-from .base import (Sensor, at_least, check_rules, count, fov, in_range, non_negative, one_of, open_unit, percent,
-                   positive, seed_sequence, unit_interval, vector)
+from .base import (Sensor, at_least, check_image_size, check_rules, count, fov, image_side, in_range, non_negative,
+                   one_of, open_unit, percent, positive, samples, seed_sequence, unit_interval, vector)
 from .stereo import (ImagerModel, MatcherParams, StereoSensor, depth_to_disparity, disparity_to_depth, dot_pattern,
                      laser_speckle, offset_pose)
 
@@ -130,8 +134,8 @@ __all__ = ["D415", "D415Params", "PRESETS"]
 @dataclass(frozen=True)
 class D415Params:
     # -- geometry (Intel D400 datasheet) --
-    width: int = count(1280)
-    height: int = count(720)
+    width: int = image_side(1280)
+    height: int = image_side(720)
     fov_x_deg: float = fov(65.0)
     baseline_m: float = positive(0.055)
     # -- projector --
@@ -145,7 +149,7 @@ class D415Params:
     # estimate: one dot per 0.3 deg cell, ~3.0e4 dots over 67 x 41 deg (denser than the D435, whose ~5000 dots the Intel
     # white paper gives); not calibrated
     dot_pitch_deg: float = positive(0.3)
-    # Tried at stop 8 and reverted: 0.57 deg, the effective pitch of the public D415 pattern imitation
+    # Tried and reverted: 0.57 deg, the effective pitch of the public D415 pattern imitation
     # HJS-HJS/ir-patterned-depth-image-generator (two 12.6 px lattices at fx 894 px), with the speckle
     # recalibrated to 0.08 px (contrast 0.077). With about one dot per 9 x 9 window this matcher loses the
     # far board: quick study, high accuracy, wood board at 0 deg, E_f 0.94 -> 10.8 mm at 1 m (outliers;
@@ -154,9 +158,10 @@ class D415Params:
     # pitch from above while the narrow pockets (item 7c) want it sparser: either the real pattern is
     # denser than that imitation, or the D4 ASIC matches sparse dots more robustly than this matcher (open)
     # the pattern bitmap: dots as Gaussian spots (a projector's far-field beamlet is a smooth spot) at
-    # sub-pixel positions. Until stop 3 a dot was one 0.1 deg bitmap pixel (position snapped to that grid)
-    # under bilinear lookup, a tent with kinks whose pixel coverage 4 samples estimate poorly: subpixel RMS
-    # at 4 spp 0.104 px against 0.060 px with these spots, same dot size (tools/d415_subpixel_rms.py)
+    # sub-pixel positions. A dot as one 0.1 deg bitmap pixel (position snapped to that grid, the earlier
+    # pattern) under bilinear lookup is a tent with kinks whose pixel coverage 4 samples estimate poorly:
+    # subpixel RMS at 4 spp 0.104 px against 0.060 px with these spots, same dot size
+    # (tools/d415_subpixel_rms.py)
     pattern_px_per_deg: float = positive(40.0)   # bitmap resolution: 0.025 deg texels, about 0.5 image px at 1280
     # estimate: spot FWHM about 2 image px at 1280 (the size the tent had); not calibrated
     dot_fwhm_deg: float = positive(0.1)
@@ -176,7 +181,7 @@ class D415Params:
     # board at 1 / 1.5 / 2 m, raw depth, central 20 % ROI, seed 0): contrast 0 / 0.14 / 0.18 give
     # 0.039 / 0.077 / 0.094 px, 0.08 at 0.147 (tools/d415_subpixel_rms.py --spp 64). At the study's
     # 4 spp the dots' pixel-coverage noise adds to it: 0.090 px with the speckle, 0.056 px without (seeds 0-1).
-    # Those figures were on the (then opaque) wooden board; since wood is translucent (stop 5) the target is
+    # Those figures were on an opaque wooden board; wood being translucent, the target is
     # an opaque board of wall paint: 1 m, 64 spp, seed 0: 0.043 / 0.081 px at contrast 0 / 0.15, 0.08 at 0.145,
     # so 0.15 stands (on the translucent wood: 0.137 px)
     speckle_contrast: float = unit_interval(0.15)
@@ -188,8 +193,8 @@ class D415Params:
     # 0.9 / 2.9 / 7.8 at 64 (d415_units in docs/probes.md). A real pixel
     # integrates its area without sampling noise, so the excess is a rendering limit, not the device's.
     # 4 spp is kept for the study's time budget (16 spp: quick study 6.4 min instead of about 4, the
-    # full study past 60 min); raise spp for noise figures (NOTES.md)
-    spp: int = count(4)
+    # full study past 60 min); raise spp for noise figures
+    spp: int = samples(4)
     integrator: str = "direct"
     # a pixel integrates the dot light over its area without sampling noise; 4 independent samples leave
     # 84 % (of the mean) Monte Carlo noise on the projector-lit pair of the 500 mm sphere shot, 210 % on the
@@ -213,9 +218,9 @@ class D415Params:
     # -- matcher --
     # the D4 ASIC's matching cost is built on a census transform (librealsense presets.cpp: census window
     # 9 x 9 in every preset, HDAD lambdaCensus / lambdaAD); "census" models that part (window (7, 9), the
-    # largest that fits 64 bits, box-summed over the 9 x 9 block). Until stop 9 the default was "sad"
-    # (OpenCV StereoSGBM_3WAY's Birchfield-Tomasi cost on x-Sobel images), which the view-dependent
-    # brightness of glossy metal misleads (see the module docstring, "Processing")
+    # largest that fits 64 bits, box-summed over the 9 x 9 block). "sad", the earlier default (OpenCV
+    # StereoSGBM_3WAY's Birchfield-Tomasi cost on x-Sobel images), is misled by the view-dependent
+    # brightness of glossy metal (see the module docstring, "Processing")
     matcher_cost: str = "census"
     # D4 searches 126 levels (min-Z ~0.45 m at 1280x720, datasheet); 128 for SGBM
     num_disparities: int = at_least(16, 128)
@@ -267,13 +272,13 @@ class D415Params:
     max_range_m: float = positive(10.0)          # datasheet: max range approx. 10 m (varies with conditions)
     # -- optional registration to the RGB camera --
     align_to_rgb: bool = False
-    rgb_width: int = count(1280)                 # datasheet RGB 1920 x 1080; 1280 x 720 mode default here (speed)
-    rgb_height: int = count(720)
+    rgb_width: int = image_side(1280)            # datasheet RGB 1920 x 1080; 1280 x 720 mode default here (speed)
+    rgb_height: int = image_side(720)
     rgb_fov_x_deg: float = fov(69.4)             # datasheet: RGB HFOV 69.4 deg
     rgb_offset_m: tuple = vector(3, (-0.015, 0.0, 0.0))  # estimate: RGB camera about 15 mm beside the left imager
     # render setting (not a device figure): samples of the colour image, which align_to_rgb renders as
     # frame.images["rgb"] (denoised direct light) for colour segmentation
-    rgb_spp: int = count(8)
+    rgb_spp: int = samples(8)
 
     def __post_init__(self):
         check_rules(self)
@@ -291,7 +296,7 @@ class D415Params:
 # right pixels (375478 at 60 deg), while true surfaces are connected over 1e3-1e4+ px (a 30 mm sphere at
 # 800 mm is about 1100 px) (tools/d415_speckle_scale.py, at the calibrated noise: projector weight 100,
 # Gaussian dots, speckle contrast 0.15; with the render's light-selection noise the regions were 40..240 px).
-# That was with the SGBM cost. The census cost (default since stop 10, with its penalties per block pixel)
+# That was with the SGBM cost. The census cost (the default, with its penalties per block pixel)
 # aggregates wrong matches over larger coherent regions: the same script and rule (the smallest window
 # that leaves no wrong too-close pixel) on the wood board at 500 mm / 60 and 30 deg and the concrete wall
 # at 500 mm / 60 deg leaves 2007 / 492 / 2561 wrong pixels after 5 block areas, 610 / 492 / 1717 after 6,
@@ -349,13 +354,26 @@ class D415(StereoSensor, Sensor):
                              reject_range_edge=p.reject_range_edge, min_block_cost=p.min_block_cost,
                              subpixel_ssd_step=p.subpixel_ssd_step)
 
-    def pattern(self) -> np.ndarray:
-        """The projector's dot pattern ``(H, W)`` float32 (fixed per device: ``pattern_seed``)."""
+    def _pattern_size(self) -> tuple[int, int]:
         p = self.params
         wp = int(round(p.projector_fov_x_deg * p.pattern_px_per_deg))
         # square bitmap pixels: the height that spans the vertical field
         hp = int(round(wp * math.tan(math.radians(p.projector_fov_y_deg / 2))
                        / math.tan(math.radians(p.projector_fov_x_deg / 2))))
+        return wp, hp
+
+    def check_params(self) -> None:
+        """The stereo checks, and the projector's bitmap (``projector_fov_x_deg`` x ``pattern_px_per_deg``
+        texels wide), which planning draws, within the image limits."""
+        super().check_params()
+        if self.params.projector:
+            check_image_size("its projector pattern (projector_fov_x_deg x pattern_px_per_deg texels wide)",
+                             *self._pattern_size())
+
+    def pattern(self) -> np.ndarray:
+        """The projector's dot pattern ``(H, W)`` float32 (fixed per device: ``pattern_seed``)."""
+        p = self.params
+        wp, hp = self._pattern_size()
         return _pattern(wp, hp, p.dot_pitch_deg * p.pattern_px_per_deg, p.pattern_seed,
                         p.dot_fwhm_deg * p.pattern_px_per_deg / (2.0 * math.sqrt(2.0 * math.log(2.0))))
 

@@ -138,9 +138,9 @@ class MatcherParams:
     block_size : odd matching window (px)
     p1, p2 : SGM penalties for disparity changes of 1 and of more than 1, per pixel of the block: the
         aggregation uses ``p * block_size**2`` for either cost, as OpenCV recommends for its block SAD
-        (``8 * blockSize**2``, ``32 * blockSize**2``). Until stop 9 the census cost scaled them by
-        ``block_size`` only, which left a 9 x 9 census block with 1/9 of the smoothing of the same block's
-        SAD (both per-pixel costs span about 0-62); block size 1 (the OAK-D-Lite) is unchanged
+        (``8 * blockSize**2``, ``32 * blockSize**2``). Scaling them by ``block_size`` only for the census
+        cost (the earlier rule) would leave a 9 x 9 census block with 1/9 of the smoothing of the same
+        block's SAD (both per-pixel costs span about 0-62); for block size 1 (the OAK-D-Lite) the two agree
     uniqueness_ratio : percent margin by which the best cost must beat any other (non-adjacent) candidate
     lr_check, lr_max_diff_px : left-right consistency check and its tolerance
     texture_threshold : minimum mean |dI/dx| (8-bit DN) over the block; below it LOW_TEXTURE
@@ -210,7 +210,8 @@ class MatcherParams:
             raise ValueError(f"MatcherParams.census_window must be odd x odd with at most 63 bits, got {h}x{w}")
         if self.cost == "census":
             # the aggregation runs in int16: four paths of at most (block cost + P2) each must stay below the
-            # invalid mark, or sums wrap and rejected candidates read as valid (reviewer, stop 10)
+            # invalid mark, or sums wrap and rejected candidates read as valid (docs/traps.md, "int16
+            # aggregation can overflow")
             a = self.block_size * self.block_size
             worst = 4 * ((h * w - 1) * a + int(round(self.p2 * a)))
             if worst > 32767:
@@ -284,6 +285,12 @@ class StereoSensor:
         if p.integrator == "tof":
             raise ValueError("integrator 'tof' renders time-of-flight gates, not the radiance a stereo pair needs; "
                              "use 'direct' or 'path'")
+
+    def processing_bytes(self, request) -> int:
+        """The base's share a pixel plus the matcher's volumes: the census cost, its block sum and the SGM path
+        sums, each H x W x D int16 (:func:`~simsensors.sensors.stereo_core.sgm_disparities`)."""
+        K = self.intrinsics
+        return super().processing_bytes(request) + 3 * K.width * K.height * self.matcher_params().num_disparities * 2
 
     # -- geometry ----------------------------------------------------------------------------------
     @property

@@ -5,7 +5,7 @@ Physical chain and where each observed effect comes from
 --------------------------------------------------------
 1. **Emitter.** An IR laser behind a diffractive element projects a *fixed* pseudo-random dot pattern
    (:func:`speckle_pattern`, a property of the device, not of the capture) from a point offset by the
-   baseline ``b`` (about 75 mm, REFERENCE.md section 2) along +x of the IR camera frame. It is rendered
+   baseline ``b`` (about 75 mm, Khoshelham & Elberink 2012) along +x of the IR camera frame. It is rendered
    by Mitsuba as a ``projector`` emitter in the ``nir`` band with the direct integrator, so
 
    * surfaces the projector cannot see get no dots: **shadows** lie on the side of an object away from
@@ -48,7 +48,8 @@ Physical chain and where each observed effect comes from
    * the **Pepper ripple**: the cover's horizontal displacement ``dx(u, v)`` adds directly to the
      measured shift, so ``1 / z`` is off by ``dx / (f b)`` and the depth error is about
      ``-z^2 dx / (f b)``: a ripple fixed in the image whose amplitude grows with the square of the
-     distance (REFERENCE.md section 5). The vertical component misaligns the rows that the 1-D search
+     distance (it follows from the disparity equation above; the Pepper paper, section III, reports the
+     waves on planes growing with distance). The vertical component misaligns the rows that the 1-D search
      compares and costs correlation (a few more holes).
 
 Invalid pixels carry :class:`~simsensors.frame.Invalid` flags. The decision is always the
@@ -58,7 +59,7 @@ of a pixel that the processing already rejected: ``SHADOW`` when the projector d
 surface (shadow map from a depth render at the projector), ``NO_RETURN`` when there is no surface.
 
 Pepper 1.8a (:class:`PepperXtion`): internal VGA processing with the intrinsics NaoQi publishes
-(fx = fy = 525, cx = 319.5, cy = 239.5; REFERENCE.md section 2 and the Pepper paper, section V), depth
+(fx = fy = 525, cx = 319.5, cy = 239.5; the Pepper paper, Bauer et al. 2019, section V), depth
 delivered at 320 x 240 by keeping every second pixel (fx = fy = 262.5, cx = 159.75, cy = 119.75: pixel
 (u, v) of the QVGA map is pixel (2u, 2v) of the VGA map, which is exactly what those published
 numbers describe), and registered onto the 640 x 480 colour grid where the paper's measures are
@@ -82,8 +83,8 @@ from ..frame import Frame, Invalid, Truth
 from ..geometry import backproject, project, register_depth
 from ..render.request import Imager, ProjectorEmitter, RenderRequest
 from ..scene.camera import Intrinsics
-from .base import (Sensor, at_least, check_rules, count, finite, fov, in_range, non_negative, one_of, open_unit,
-                   positive, seed_sequence, unit_interval, vector)
+from .base import (Sensor, at_least, check_image_size, check_rules, count, finite, fov, image_side, in_range,
+                   non_negative, one_of, open_unit, positive, samples, seed_sequence, unit_interval, vector)
 
 __all__ = ["Xtion", "PepperXtion", "XtionParams", "CoverParams", "speckle_pattern", "reference_image",
            "match_pattern", "MatchResult", "disparity_to_depth", "depth_to_disparity", "quantise_disparity",
@@ -129,16 +130,16 @@ class XtionParams:
     """Parameters of a PrimeSense-type structured-light camera (defaults: standalone ASUS Xtion)."""
 
     # --- IR camera (the depth map is computed on its grid) ---
-    width: int = count(640)             # REFERENCE.md section 2 (Xtion depth 640 x 480)
-    height: int = count(480)
-    fov_x_deg: float = fov(58.0)        # REFERENCE.md section 2 (58 x 45 deg); square pixels give 45.1 deg V
+    width: int = image_side(640)        # ASUS Xtion specifications (depth 640 x 480)
+    height: int = image_side(480)
+    fov_x_deg: float = fov(58.0)        # ASUS Xtion specifications (58 x 45 deg); square pixels give 45.1 deg V
     fx: float | None = positive(None)   # explicit IR intrinsics override the FOV (all four or none)
     fy: float | None = positive(None)
     cx: float | None = finite(None)
     cy: float | None = finite(None)
     output_step: int = one_of((1, 2), 1)  # 1: depth on the IR grid; 2: every second pixel (QVGA mode)
     # --- emitter ---
-    baseline_m: float = positive(0.075)  # REFERENCE.md section 2 ("about 75 mm projector-camera")
+    baseline_m: float = positive(0.075)  # about 75 mm projector-camera (Khoshelham & Elberink 2012, Kinect v1)
     projector_side: int = one_of((-1, 1), 1)  # +1: projector at +x of the camera frame (Kinect-style layout; estimate)
     pattern_oversample: int = count(2)  # pattern cells per camera pixel and axis (estimate: dots smaller than a pixel)
     # share of lit pattern cells: ~1 dot per 7 camera px (estimate, Kinect-like density)
@@ -148,7 +149,7 @@ class XtionParams:
                                         # albedo * scale * pattern / z^2 (test_ir_radiometry)
     render_near_m: float = positive(0.4)  # nearest depth the projected pattern margin covers (estimate)
     # --- imager ---
-    spp: int = count(16)                # samples per pixel of the IR render (pixel-area integration; ~0.1 px
+    spp: int = samples(16)              # samples per pixel of the IR render (pixel-area integration; ~0.1 px
                                         # disparity noise floor, measured while writing this module)
     psf_sigma_px: float = non_negative(0.8)  # optical blur of the IR lens, Gaussian sigma (estimate)
     signal_e_1m: float = positive(60000.0)  # electrons a pixel would collect if fully lit by the pattern on an albedo-1
@@ -164,8 +165,8 @@ class XtionParams:
     subpixel_steps: int = count(8)      # 1/8-pixel disparity quantisation (Khoshelham & Elberink 2012)
     search_min_m: float = positive(0.45, below="search_max_m")  # depth range of the disparity search (estimate)
     search_max_m: float = positive(8.0)  # (estimate)
-    # reported depth range (estimate; REFERENCE.md gives 0.8-3.5 m as the recommended range, devices report
-    # somewhat beyond it)
+    # reported depth range (estimate; ASUS specifies 0.8-3.5 m as the range of use, devices report somewhat
+    # beyond it)
     min_range_m: float = non_negative(0.5, below="max_range_m")
     max_range_m: float = positive(4.5)
     # window pattern contrast (noise removed) over expected noise (estimate)
@@ -508,6 +509,23 @@ class Xtion(Sensor):
         w, h = wp // k, hp // k
         return Intrinsics(w, h, K.fx, K.fx, (w - 1) / 2.0, (h - 1) / 2.0)
 
+    def check_params(self) -> None:
+        """The projector pattern that planning draws (``pattern_oversample`` cells a pixel over the IR grid,
+        widened by the margin ``render_near_m`` needs) within the image limits."""
+        wp, hp, _, _ = _projector_geometry(self.ir_intrinsics, self.params)
+        check_image_size("its projector pattern (pattern_oversample x the IR grid, widened for render_near_m)",
+                         wp, hp)
+
+    def processing_bytes(self, request) -> int:
+        """The base's share a pixel plus the reference image (float64) and the matcher's correlation volume of one
+        strip of rows (:func:`match_pattern`: at least 16 rows x the width x the disparities, float32)."""
+        K = self.ir_intrinsics
+        wp, hp, _, _ = _projector_geometry(K, self.params)
+        lo, hi = self._disparity_range()
+        n = hi - lo + 1
+        rows = max(16, 2 ** 22 // max(1, n * K.width))
+        return super().processing_bytes(request) + 8 * wp * hp + 2 * 4 * n * rows * K.width
+
     def _disparity_range(self) -> tuple[int, int]:
         p, K = self.params, self.ir_intrinsics
         fb = K.fx * p.baseline_m
@@ -675,11 +693,12 @@ def _pepper_cover_default() -> CoverParams:
 class PepperXtionParams(XtionParams):
     """Pepper 1.8a head Xtion: published intrinsics, QVGA delivery, lens cover (fitted)."""
 
-    fx: float | None = positive(525.0)  # NaoQi intrinsics for 640 x 480 (REFERENCE.md section 2; Pepper paper sec. V)
+    fx: float | None = positive(525.0)  # NaoQi intrinsics for 640 x 480 (Pepper paper sec. V)
     fy: float | None = positive(525.0)
     cx: float | None = finite(319.5)
     cy: float | None = finite(239.5)
-    output_step: int = one_of((1, 2), 2)  # delivered 320 x 240 (REFERENCE.md section 2)
+    # delivered 320 x 240 (NAOqi's depth stream; fits the 23-24 % density of Bauer et al. 2019, table 3)
+    output_step: int = one_of((1, 2), 2)
     cover: CoverParams | None = field(default_factory=_pepper_cover_default)   # pepper_cover.py (fitted)
     register: bool = True               # also register the depth onto the 640 x 480 colour grid
     colour_offset_m: tuple = vector(3, (0.0, 0.0, 0.0))  # colour camera relative to the depth camera; the published

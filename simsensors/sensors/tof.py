@@ -2,7 +2,7 @@
 
 Physical chain and where each observed effect comes from
 --------------------------------------------------------
-1. Emitter. Eight 850 nm LEDs in two banks beside the lens (REFERENCE.md section 2) send rectangular
+1. Emitter. Eight 850 nm LEDs in two banks beside the lens (thesis section 2.7.2) send rectangular
    light pulses of width ``T_p``. The banks are small area sources with a ``cos^m`` beam profile, so
    the illumination falls off towards the image corners and with 1 / d^2, and a mirror-like surface
    shows the banks as glints of finite size.
@@ -17,20 +17,20 @@ Physical chain and where each observed effect comes from
    push the rim back (together: the cone-like distortion and the spacing error); distortion on glossy
    parts of the pedal at high incidence; weak direct returns at high incidence on a board, where the
    light coming back via the floor and walls weighs more.
-   Room multipath is the main cause of the distance overestimation on the hung board (REFERENCE 4.2
-   item 5). The LED beam (``cos^m``, half power at 35 deg) is wider than a board at 1-3 m: at 3 m the
-   board intercepts a few per cent of the LED power, the rest lights the room (floor, ceiling, side and
+   Room multipath is the main cause of the distance overestimation on the hung board (findings 5b, 5c;
+   thesis section 5.3.1). The LED beam (``cos^m``, half power at 35 deg) is wider than a board at 1-3 m: at
+   3 m the board intercepts a few per cent of the LED power, the rest lights the room (floor, ceiling, side and
    back walls of :func:`simsensors.scene.studies._room`), which lights the board again on paths metres
    longer. The board's direct return falls with d^2 and with cos(incidence), the room's light on it far
    less, so the share of late light - and the bias - grows with distance and incidence: measured
    (``tof_room_probe``, ``tof_study_check`` in docs/probes.md) mean(z - z_true) on the board about
    +4 / +17 / +43 / +90 / +161 / +245 mm at 0.5 / 1 / 1.5 / 2 / 2.5 / 3 m and 0 deg, +580 to +595 mm at
    60 deg and 3 m (one-bounce transport: under +25 mm; thesis: about +700 mm). The concrete wall
-   intercepts nearly all of the beam itself, so there the room adds little (+20 mm at 3 m; REFERENCE
-   4.2 item 6). The flat-form error does not follow (REFERENCE 4.2 items 3, 4 not reproduced): the
-   room's extra delay varies smoothly over the board, mostly as a tilt that the plane fit absorbs, and
-   the rest of E_f is shot noise along the rays, which projects onto the board normal by
-   cos(incidence). The series of inter-reflections in a closed white room converges slowly, hence
+   intercepts nearly all of the beam itself, so there the room adds little (+20 mm at 3 m; finding 6a,
+   thesis section 5.3.2). The flat-form error does not follow (findings 3a and 4a, thesis sections 5.2.1
+   and 5.2.2, not reproduced): the room's extra delay varies smoothly over the board, mostly as a tilt that
+   the plane fit absorbs, and the rest of E_f is shot noise along the rays, which projects onto the board
+   normal by cos(incidence). The series of inter-reflections in a closed white room converges slowly, hence
    ``max_bounces = 8`` (with unbiased Russian roulette past the third vertex to keep it affordable).
    Subsurface scattering in wood: light reflected by a translucent material has travelled a mean path
    inside it (the time-resolved dipole integrated over the surface,
@@ -59,12 +59,12 @@ Physical chain and where each observed effect comes from
    -> invalid pixels (saturated / too weak / out of range / filtered); smoothing that keeps the
    board flat (the least flat-form distortion at 0 deg).
 
-Why pulsed and not continuous-wave: the thesis (section 2.7.2) and REFERENCE.md section 2 state that
-the camera "operates on the principle of pulsed ToF". With gates of the pulse width the measured
+Why pulsed and not continuous-wave: the thesis (section 2.7.2) states that the camera "operates on the
+principle of pulsed ToF". With gates of the pulse width the measured
 distance is the amplitude-weighted mean delay of everything that returned within the window, so
 there is no phase wrap: light delayed beyond ``T_p`` leaves gate G0 and the pixel saturates at the
 window end and is flagged OUT_OF_RANGE. The window ``c T_p / 2`` is set to the 13.32 m maximum range
-of the datasheet (REFERENCE.md section 2: "0 - 5 m (13.3 m max)"), i.e. ``T_p = 88.9 ns``.
+of the datasheet (thesis table 2.1: ideal range 0-5 m, 13 320 mm at most), i.e. ``T_p = 88.9 ns``.
 A continuous-wave variant (``scheme="cw"``, four-bucket phase at ``cw_freq_mhz``, wrapping at
 ``c / (2 f)``) is available for comparison; 11.25 MHz gives the same 13.32 m unambiguous range.
 
@@ -82,8 +82,8 @@ from ..frame import Frame, Invalid, Truth
 from ..geometry import range_to_depth
 from ..render.request import Imager, RenderRequest
 from ..scene.camera import Intrinsics
-from .base import (Sensor, check_rules, count, finite, fov, in_range, non_negative, open_unit, percent, positive,
-                   seed_sequence, unit_interval, vector)
+from .base import (Sensor, check_rules, count, finite, fov, image_side, in_range, non_negative, open_unit, percent,
+                   positive, samples, seed_sequence, unit_interval, vector)
 
 __all__ = ["BaslerToF", "BaslerToFParams"]
 
@@ -93,10 +93,10 @@ C_M_PER_NS = 0.299792458  # speed of light, m/ns (SI)
 @dataclass(frozen=True)
 class BaslerToFParams:
     # --- geometry -------------------------------------------------------------------------------
-    width: int = count(640)             # REFERENCE.md section 2 (640 x 480 depth resolution)
-    height: int = count(480)
-    fov_x_deg: float = fov(57.0)        # REFERENCE.md section 2 (57 x 43 deg); square pixels -> 44.3 deg vertical
-    # --- emitter (REFERENCE.md section 2: 8 NIR LEDs; positions/sizes estimates) -------------------
+    width: int = image_side(640)        # thesis table 2.1 (480p; 640 x 480 depth resolution)
+    height: int = image_side(480)
+    fov_x_deg: float = fov(57.0)        # thesis table 2.1 (57 x 43 deg); square pixels -> 44.3 deg vertical
+    # --- emitter (thesis section 2.7.2: 8 NIR LEDs; positions/sizes estimates) ---------------------
     led_offset_x_m: float = finite(0.035)  # estimate: LED banks left and right of the lens (product photos)
     led_bank_size_m: tuple = vector(2, (0.012, 0.040), positive=True)  # estimate: 4 LEDs in a column per bank
     led_intensity_w_sr: float = positive(4.0)  # estimate: peak on-axis radiant intensity of all 8 LEDs (~0.5 W/sr each)
@@ -104,26 +104,26 @@ class BaslerToFParams:
     led_half_power_deg: float = in_range(0, 90, 35.0, lo_open=True, hi_open=True, what="a beam's half-power angle",
                                          unit="deg")
     # --- modulation -------------------------------------------------------------------------------
-    scheme: str = "pulsed"              # thesis 2.7.2 / REFERENCE.md section 2: pulsed ToF
-    max_range_m: float = positive(13.32)  # REFERENCE.md section 2: 13.32 m maximum -> T_p = 2 R / c
+    scheme: str = "pulsed"              # thesis section 2.7.2: pulsed ToF
+    max_range_m: float = positive(13.32)  # thesis table 2.1: 13 320 mm maximum -> T_p = 2 R / c
     cw_freq_mhz: float = positive(11.25)  # only for scheme="cw" (estimate; c / 2f = 13.32 m)
     # --- light transport (rendering) --------------------------------------------------------------
     max_bounces: int = count(8)         # surface vertices per path (1 = no multipath). In a closed room
     # (wall albedo 0.8) the inter-reflection series converges slowly: on the board at 60 deg / 3 m the
     # multipath bias is 306 / 416 / 489 / 584 / 601 mm with 3 / 4 / 5 / 8 / 12 vertices
     # (tof_room_probe in docs/probes.md), so 8 leaves about 3 % of it; light transport itself has no limit
-    spp: int = count(12)                # samples per pixel (pixel-area integration), see the benchmark
+    spp: int = samples(12)              # samples per pixel (pixel-area integration), see the benchmark
     indirect_fraction: float = unit_interval(0.5)  # share of paths continued past the first vertex (unbiased)
     rr_after_bounces: int = non_negative(3)  # Russian roulette past this many vertices (rendering only, unbiased)
     rr_survival: float = open_unit(0.5)  # ... continuing with this probability at each further vertex
     denoise_radius_px: int | None = non_negative(None)  # guided filter on indirect light; None -> 8 px at 640 wide
     denoise_filter: str = "edge_aware"  # rendering only: "guided" alone, or "edge_aware" (then an a-trous
-    # pass along flat surfaces, :func:`simsensors.render.tof._edge_aware`; stop 15, NOTES.md); both need
-    # denoise_radius_px > 0 (0 leaves the indirect light unfiltered)
+    # pass along flat surfaces, :func:`simsensors.render.tof._edge_aware`; docs/physics.md, Basler ToF,
+    # "Rendering-only"); both need denoise_radius_px > 0 (0 leaves the indirect light unfiltered)
     denoise_iterations: int | None = count(None)  # edge_aware: dilations 1 .. 2^(n-1) px; None -> 5 at 640 wide
-    # (measured choice, stop 15 NOTES.md: 6 flattened the 60 deg / 3 m board, 4 left more noise)
+    # (measured choice on the study board: 6 flattened the 60 deg / 3 m board, 4 left more noise)
     ambient: bool = True                # room light in the NIR band (scene lights' nir_fraction)
-    ambient_spp: int = count(2)         # (rendered at half resolution: it only adds shot noise)
+    ambient_spp: int = samples(2)       # (rendered at half resolution: it only adds shot noise)
     # --- imager -----------------------------------------------------------------------------------
     exposure_auto: bool = True          # uos/basler_tof driver default (ExposureAuto Continuous)
     exposure_ms: float = positive(15.0)  # uos/basler_tof driver default exposure (15000 us) when not auto

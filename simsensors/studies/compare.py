@@ -289,7 +289,7 @@ def _html(cmp: StudyComparison, labels, most: int) -> str:
         cls = " class='diff'" if differs else ""
         out.append(f"<tr{cls}><td>{_e(k)}</td><td>{_e(_cfg(a))}</td><td>{_e(_cfg(b))}</td></tr>")
     out.append("</table>")
-    out.append("<h2>Findings of REFERENCE 4.2</h2><p>")
+    out.append("<h2>Findings of the thesis</h2><p>")
     for lab, c in ((la, ca), (lb, cb)):
         out.append(f"{_e(lab)}: " + ", ".join(f"{s} {c[s]}" for s in STATUS_ORDER if c.get(s) or s != STATUS_ORDER[-1])
                    + "<br>")

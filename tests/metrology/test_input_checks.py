@@ -1,5 +1,5 @@
-"""Bad input to the standalone metrology API gives a clear error instead of a wrong answer (review of stop 14:
-each case below used to pass silently, or crash deep inside numpy / Open3D)."""
+"""Bad input to the standalone metrology API gives a clear error instead of a wrong answer (without the
+checks, each case below passes silently or crashes deep inside numpy / Open3D)."""
 from types import SimpleNamespace
 
 import numpy as np

@@ -145,7 +145,7 @@ def test_flat_form_error_robust_plane_but_outliers_count():
 def test_flat_form_error_default_threshold_survives_a_far_cluster():
     """1 % of a board's points 2.5 m behind it (a stereo matcher's background bleeding in at the edges): the
     default threshold comes from a least-median-of-squares plane, so the plane stays on the board and E_f is
-    the noise plus the cluster's share of 2.5 m. A least-squares scale (the default until stop 9) gave a
+    the noise plus the cluster's share of 2.5 m. A least-squares scale (the earlier default) gave a
     threshold of tens of cm here and a plane through the board's edge."""
     rng = np.random.default_rng(5)
     xy = rng.uniform(-0.4, 0.3, size=(20000, 2))

@@ -1,6 +1,6 @@
 """Figures and ``report.html`` of the Pepper study: simulated tables beside the published ones.
 
-Published values: Bauer et al. 2019 (IEEE Access 7), tables 1-3, as listed in REFERENCE.md 4.1.
+Published values: Bauer et al. 2019 (IEEE Access 7, doi:10.1109/ACCESS.2019.2960798), tables 1-3.
 The pattern checks test, on the simulated and on the published numbers alike, the behaviour the
 paper reports: FusionV2 keeps Pepper's distance accuracy and the monocular density, FusionV1 keeps the
 monocular scale error and Pepper's low density.
@@ -398,7 +398,7 @@ def write_report(out, rows, input_rows=(), sweep_rows=(), pairs=None, run_info=N
         f"{'quick run, ' if run_info.get('quick') else ''}"
         f"{len(distances)} distance(s), {format_number(run_info.get('elapsed_s'), 0)} s. "
         "Published values: Bauer et al. 2019, "
-        "IEEE Access 7, tables 1-3 (REFERENCE.md 4.1). All measures on the board pixels of the 640 x 480 colour "
+        "IEEE Access 7, tables 1-3. All measures on the board pixels of the 640 x 480 colour "
         "grid.</p>",
         _sensor_notes(run_info.get("sensors", {})),
         "<h2>Published pattern</h2>", _checks_html(sim_checks, pub_checks),

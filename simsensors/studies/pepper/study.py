@@ -1,4 +1,5 @@
-"""The simulated Pepper study (REFERENCE.md 4.1; Bauer et al. 2019, section V).
+"""The simulated Pepper study (Z. Bauer et al., "Refining the fusion of Pepper robot and estimated depth maps
+method for improved 3D perception", IEEE Access 7, 2019, section V and tables 1-3).
 
 ``simsensors study pepper [--quick] --out DIR`` calls :func:`run_pepper_study`, which
 
@@ -30,7 +31,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import json
 import re
 import sys
 import time
@@ -44,7 +44,7 @@ from ...geometry import backproject
 from ...metrology import fit_plane_ransac, planarity_rmse, plane_rmse_to_truth
 from ...scene import list_scenes, load_scene
 from ...sensors import list_sensors, make_sensor
-from ..common import json_default, write_csv
+from ..common import study_output, write_csv, write_study_marker
 from .report import PUBLISHED, write_report
 
 __all__ = ["PEPPER_DISTANCES_M", "QUICK_DISTANCES_M", "METHODS", "METRICS", "RESULT_COLUMNS", "SWEEP",
@@ -52,7 +52,7 @@ __all__ = ["PEPPER_DISTANCES_M", "QUICK_DISTANCES_M", "METHODS", "METRICS", "RES
            "board_target", "segment_board_depth", "measure_methods", "run_sweep", "run_pepper_study",
            "read_csv"]
 
-PEPPER_DISTANCES_M = (1.0, 1.5, 2.0, 2.5, 3.0, 3.5)   # REFERENCE.md 1.2 / 4.1
+PEPPER_DISTANCES_M = (1.0, 1.5, 2.0, 2.5, 3.0, 3.5)   # Bauer et al. 2019, tables 1-3
 QUICK_DISTANCES_M = (1.0, 2.0, 3.5)
 METHODS = ("pepper", "monocular", "fusion_v1", "fusion_v2")
 METRICS = {"planarity_rmse_mm": "mm", "distance_rmse_mm": "mm", "density_pct": "%"}
@@ -385,7 +385,11 @@ def run_pepper_study(out, quick: bool = False, *, config: StudyConfig | None = N
     Parameters
     ----------
     out : path
-        Output directory (created).
+        Output directory: new, empty or a Pepper study written by this simsensors (its ``study.json`` carries
+        ``"format": "simsensors-study/pepper/1"``), whose files are rewritten; anything else raises
+        :class:`~simsensors._files.OutputError` (a ValueError) with nothing written, and so does a folder
+        another run is writing (its lock). ``study.json`` with the marker is written first, completed at the
+        end.
     quick : bool
         Three distances, no sweep and no extra depth sensors.
     config : StudyConfig, optional
@@ -417,7 +421,13 @@ def run_pepper_study(out, quick: bool = False, *, config: StudyConfig | None = N
             print(f"pepper study: {msg}", file=sys.stderr, flush=True)
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    with study_output(out, "pepper"):
+        return _run_pepper_study(out, quick, config, provider, distances, say, t_start)
+
+
+def _run_pepper_study(out: Path, quick: bool, config: StudyConfig, provider: Provider, distances: tuple, say,
+                      t_start: float) -> int:
+    """:func:`run_pepper_study` in its locked output folder."""
     names = find_pepper_scenes(provider.scene_names())
     rows, per_distance, pairs = [], {}, {}
     for d in distances:
@@ -481,9 +491,7 @@ def run_pepper_study(out, quick: bool = False, *, config: StudyConfig | None = N
     if config.figures:
         write_report(out, rows=rows, input_rows=input_rows, sweep_rows=sweep_rows, pairs=pairs, run_info=run_info)
     run_info["elapsed_s"] = time.perf_counter() - t_start
-    tmp = out / ".study.json.tmp"
-    tmp.write_text(json.dumps(run_info, indent=2, default=json_default), encoding="utf-8")
-    tmp.replace(out / "study.json")
+    write_study_marker(out, "pepper", {"status": "finished", **run_info})
     say(f"{len(rows)} result rows in {run_info['elapsed_s']:.0f} s; wrote {out / 'results.csv'}"
         + (f" and {out / 'report.html'}" if config.figures else ""))
     return 0

@@ -1,6 +1,10 @@
 """The simulated thesis study (an application of the library): every experiment, for every sensor and preset,
 measured and reported.
 
+The thesis: F. Čacký, "Creation of 3D model using common depth sensors and its limitations", bachelor's
+thesis, Czech Technical University in Prague, Faculty of Information Technology, 2022 (artefacts: section
+3.2; measures: sections 3.3-3.7; measurements: chapter 4; results: chapter 5).
+
 ``simsensors study thesis [--quick] [--sensors ...] [--jobs N] --out DIR`` calls
 :func:`run_thesis_study`. The runner
 
@@ -18,7 +22,8 @@ measured and reported.
    an interrupted study resumes where it stopped (a part is reused when its configuration fingerprint
    matches, which includes a hash of the package's sources: parts of other code are never reused);
 5. merges the parts into ``DIR/results.csv`` (long format, one measured value per row, millimetres) and
-   ``DIR/status.csv``, and writes the figures, the findings against REFERENCE 4.2 and ``DIR/report.html``
+   ``DIR/status.csv``, and writes the figures, the findings against the thesis' results (its chapter 5) and
+   ``DIR/report.html``
    (:mod:`simsensors.studies.thesis.report`).
 
 Sensors or experiments that cannot run are skipped with the reason recorded (``status.csv`` and the
@@ -32,7 +37,7 @@ colour image on its depth grid and depth otherwise (for a board, depth and inten
 amplitude image: the ToF), as the thesis did per camera; under segmentation a wall shot takes the ROI mask
 of the board shot at the same distance and angle (the thesis' section 4.5).
 
-Measures per experiment (REFERENCE section 3; functions of :mod:`simsensors.metrology`):
+Measures per experiment (thesis sections 3.4-3.7; functions of :mod:`simsensors.metrology`):
 
 ========  ===================================================================================
 spheres   E_r, E_s (RANSAC + least-squares sphere fits), PF, PS, SD (ISO-style LSQ on the points

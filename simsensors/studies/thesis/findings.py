@@ -1,4 +1,10 @@
-"""The thesis' findings (REFERENCE 4.2) as checks over the study's results, and decision guidance.
+"""The thesis' findings as checks over the study's results, and decision guidance.
+
+The thesis: F. Čacký, "Creation of 3D model using common depth sensors and its limitations", bachelor's
+thesis, Czech Technical University in Prague, 2022. A finding's ``item`` groups the findings by the part of
+its chapter 5 they restate: 1 spheres (section 5.1), 2-3 board flat-form distortion at 0 deg and at
+incidence (5.2.1), 4 concrete wall (5.2.2), 5 board distance (5.3.1), 6 wall distance (5.3.2), 7 cut-outs
+(5.4, 5.4.1), 8 free-form pedal (5.5, with section 4.7), 9 decision diagrams (5.6, figures 5.11 and 5.12).
 
 Each :class:`Finding` restates one qualitative behaviour the thesis observed, names the criterion we
 use to decide whether the simulation shows it, and carries a check function over the results table

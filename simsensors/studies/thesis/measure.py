@@ -249,7 +249,7 @@ def _plane_target(scene):
 PLANE_SEGMENT_EROSION_PX = 3
 # the truth ROI of a board or wall leaves out this many pixels along the artefact's outline (see _plane_roi):
 # at 3 m / 0 deg the one-pixel ring held 3 % of the board's pixels and half of the ToF's and the D415's E_f
-# (22.6 -> 10.4 mm, 16.3 -> 8.8 mm; the ToF's ring reads +291 mm, stop 15, NOTES.md). Choice of this project.
+# (22.6 -> 10.4 mm, 16.3 -> 8.8 mm; the ToF's ring reads +291 mm; measured). Choice of this project.
 PLANE_TRUTH_OUTLINE_PX = 1
 PLANE_SEGMENT_PERCENTILES = (1.0, 99.0)
 # the thesis segmented the ToF's board "by depth and intensity" (its 4.5): under "segment" a camera with an

@@ -22,7 +22,8 @@ RESULT_COLUMNS = ("experiment", "sensor", "preset", "scene", "artefact", "materi
                   "pocket", "sphere_set", "pipeline", "roi", "metric", "value", "unit", "n_points", "seed", "note")
 
 #: Configurations the quick study keeps: a scene is kept when its meta matches one of the dicts of its
-#: experiment. Chosen so that every REFERENCE 4.2 behaviour has the configurations it compares.
+#: experiment. Chosen so that every finding (:data:`simsensors.studies.thesis.findings.FINDINGS`) has the
+#: configurations it compares.
 QUICK_CONFIGS = {
     "spheres": [{"sphere_set": "iron", "distance_mm": 500}, {"sphere_set": "iron", "distance_mm": 800},
                 {"sphere_set": "wood", "distance_mm": 500}],
@@ -60,8 +61,8 @@ REPEAT_SEED_STEP = 1000
 def capture_seed(seed: int, scene_name: str) -> int:
     """Capture seed of one study shot: the study (repeat) seed mixed with the scene's name.
 
-    Every shot thus draws its own sensor and render noise. With the study seed itself as the capture seed
-    (until stop 11) every shot of a study drew the same per-pixel noise field: the ToF's measured depth of
+    Every shot thus draws its own sensor and render noise. The study seed itself as the capture seed (the
+    earlier rule) gave every shot of a study the same per-pixel noise field: the ToF's measured depth of
     the pockets, which sit at the image centre in all 24 cuboid shots, moved together between seeds (seed
     1000 read shallower than seed 0 in 22 of 24 shots), so the shots of one study were not independent
     trials. The presets of a sensor share the seed (they process one capture, and

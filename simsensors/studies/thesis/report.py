@@ -9,7 +9,7 @@
   pocket width, profile side views, the pedal scan's error histogram and error map, ISO-style
   characteristics - plus the derived decision charts;
 * ``findings.csv`` and ``guidance.json``;
-* ``report.html``: run summary, the findings table (each REFERENCE 4.2 behaviour: reproduced or not,
+* ``report.html``: run summary, the findings table (each behaviour the thesis reports: reproduced or not,
   with the numbers), the derived decision guidance, summary tables per experiment, the figures, and
   every skipped or failed unit with its reason.
 """
@@ -737,7 +737,9 @@ def write_report(out, rows, status=(), run_info=None) -> Path:
 <style>{_CSS}</style></head><body>
 <h1>Simulated depth-camera study (thesis replication)</h1>
 <p>Depth cameras simulated on physically rendered scenes and measured like the metrology study of the thesis
-(REFERENCE sections 1, 3 and 4.2). Values in millimetres. Results: <code>results.csv</code> (long format),
+(F. Čacký, <i>Creation of 3D model using common depth sensors and its limitations</i>, bachelor's thesis,
+Czech Technical University in Prague, 2022: artefacts section 3.2, measures sections 3.4-3.7, results
+chapter 5). Values in millimetres. Results: <code>results.csv</code> (long format),
 findings: <code>findings.csv</code>, decision guidance: <code>guidance.json</code>, \
 unit status: <code>status.csv</code>.</p>
 <table><tr><th>sensors with results</th><td>{_e(', '.join(sensors_run) or 'none')}</td></tr>
@@ -749,7 +751,7 @@ seed {_e(cfg.get('seed', 0))}; {n_rep} capture(s) per configuration</td></tr>
 <tr><th>run time</th><td>{_num(run_info.get('elapsed_s'), 0)} s with {_e(run_info.get('jobs', 1))} job(s) \
 on {_e(run_info.get('cpu_count', '?'))} cores</td></tr>
 <tr><th>findings</th><td>{', '.join(f"{_e(k)}: {v}" for k, v in counts.items())}</td></tr></table>
-<h2 id='findings'>Findings: REFERENCE 4.2 against the simulation</h2>
+<h2 id='findings'>Findings: the thesis' results against the simulation</h2>
 <p class='small'>Each row restates one behaviour the thesis reports, the criterion used to decide it, and the simulated
 numbers. "not available": the sensor or experiment did not run. Distance criteria use E_d_vs_truth (the sensor's own
 bias); E_d as the thesis defines it also carries the perspective weighting of a tilted plane, which the ideal sensor

@@ -62,7 +62,7 @@ TREND_SHARE = 0.2             # ... and a change beyond it is a trend (falls: fa
 MEANINGLESS_RADIUS_SHARE = 0.25  # a sphere fit off by a quarter of the radius on average says nothing
 
 
-SPHERE_RADIUS_MM = 15.0       # the iron and wooden spheres (REFERENCE 1.1)
+SPHERE_RADIUS_MM = 15.0       # the iron and wooden spheres (30 mm diameter, thesis section 3.2.1)
 
 
 NOISY_FACTOR = 2.0            # "clearly worse" = this many times the comparison
@@ -239,8 +239,9 @@ class Outcome:
 
 @dataclass(frozen=True)
 class Finding:
-    """One REFERENCE 4.2 behaviour: ``item`` (1-9), ``id``, the ``claim`` (paraphrased), the
-    ``criterion`` used, and ``check(results) -> Outcome``."""
+    """One behaviour the thesis reports (its chapter 5): ``item`` (1-9, the group of
+    :mod:`simsensors.studies.thesis.findings`), ``id``, the ``claim`` (paraphrased), the ``criterion`` used,
+    and ``check(results) -> Outcome``."""
 
     id: str
     item: int
