@@ -79,6 +79,10 @@ def _load_scene(name):
 def cmd_render(a) -> int:
     scene = _load_scene(a.scene)
     sensor = _make_sensor(a.sensor, a.preset, _parse_params(a.param))
+    try:   # image sizes, samples and the memory the capture needs, before anything is written
+        sensor.check_capture(scene, seed=a.seed, pose=scene.trajectory[0] if scene.trajectory else None)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
     t0 = time.perf_counter()
 
     def progress(i, n, info):

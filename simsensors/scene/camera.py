@@ -12,7 +12,30 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Intrinsics", "Distortion"]
+__all__ = ["Intrinsics", "Distortion", "MAX_IMAGE_SIDE_PX", "MAX_IMAGE_PIXELS", "image_size_problem"]
+
+#: the widest or tallest image (pixels) a sensor may render: OpenCV's remap (the lens, cover and alignment models
+#: of the sensors) refuses images of SHRT_MAX = 32767 px a side or more, and 2**14 leaves room for the grids of
+#: twice the output size some sensors render (the Pepper's colour grid, the Xtion's oversampled pattern).
+#: Unbounded, 10000000 x 1 px rendered for 14 s and failed only when the frame was written (issue 28)
+MAX_IMAGE_SIDE_PX = 16384
+#: the most pixels of one image: 2**26 (64 MP, e.g. 8192 x 8192). The truth render alone peaks at about 170 bytes
+#: a pixel (measured: 7.9 GB at 100000 x 480), so 64 MP is about 11 GB, the most a 24 GB machine renders and
+#: processes; and an image of up to 16 float32 channels keeps its element count within 2**30, below the int32
+#: element limit (2**31 - 1) of OpenCV's Mat and of 32-bit array indices
+MAX_IMAGE_PIXELS = 2 ** 26
+
+
+def image_size_problem(width, height) -> str | None:
+    """Why an image of ``width`` x ``height`` pixels is too large to render (:data:`MAX_IMAGE_SIDE_PX` a side,
+    :data:`MAX_IMAGE_PIXELS` in all), or None."""
+    w, h = int(width), int(height)
+    if max(w, h) > MAX_IMAGE_SIDE_PX:
+        return f"{w} x {h} px, a side above the {MAX_IMAGE_SIDE_PX} px an image may have"
+    if w * h > MAX_IMAGE_PIXELS:
+        return (f"{w} x {h} px, {w * h / 2 ** 20:.1f} MP: more than the {MAX_IMAGE_PIXELS // 2 ** 20} MP an image "
+                f"may have")
+    return None
 
 
 @dataclass(frozen=True)

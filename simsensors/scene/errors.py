@@ -1,7 +1,7 @@
 """Scene errors that name the file, the object and the field."""
 from __future__ import annotations
 
-__all__ = ["SceneError"]
+__all__ = ["SceneError", "FieldError"]
 
 
 class SceneError(ValueError):
@@ -20,3 +20,13 @@ class SceneError(ValueError):
             parts.append(f"field '{field}'")
         parts.append(message)
         super().__init__(": ".join(parts))
+
+
+class FieldError(ValueError):
+    """What is wrong with one field of a scene object built in Python (e.g. a mesh whose ``scale`` takes it
+    beyond the coordinate cap); the scene loader turns it into a :class:`SceneError` naming the scene file, the
+    object and this field. The message reads ``field '<field>': <reason>``."""
+
+    def __init__(self, reason: str, field: str):
+        self.reason, self.field = reason, field
+        super().__init__(f"field '{field}': {reason}")

@@ -7,13 +7,14 @@ from typing import Any
 
 import numpy as np
 
+from ..geometry import MAX_COORDINATE_M
 from .errors import SceneError
 
 __all__ = ["Table", "REQUIRED"]
 
 #: the largest coordinate or length (metres) a scene may hold: the renderer computes in float32, whose
 #: spacing at 1e5 m is about 8 mm, and a value of 1e30 renders nothing without a word
-MAX_LENGTH_M = 1e5
+MAX_LENGTH_M = MAX_COORDINATE_M   # 1e5 m: the one cap (simsensors.geometry)
 #: the smallest positive length (metres) of an object: below a micrometre it is a typo (float32 spacing near
 #: 1 m is 6e-8 m, so such an object cannot be told from its neighbourhood)
 MIN_LENGTH_M = 1e-6

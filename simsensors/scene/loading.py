@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..geometry import look_at, rigid_transform_problem
+from ..geometry import MAX_COORDINATE_M, camera_pose_problem, look_at
 from . import studies
-from .errors import SceneError
+from .errors import FieldError, SceneError
 from .fields import Table
 from .objects import ParseContext, object_class, object_kinds
 from .scene import LIGHT_FIELDS, LIGHT_KINDS, CameraPose, Light, Scene
@@ -131,6 +131,8 @@ def _objects(raw, ctx):
             obj = cls.from_table(t, ctx)
         except SceneError:
             raise
+        except FieldError as e:
+            raise SceneError(e.reason, ctx.source, t.where, e.field) from None
         except (ValueError, TypeError) as e:
             raise SceneError(str(e), ctx.source, t.where) from None
         t.done()
@@ -183,8 +185,9 @@ def _lights(raw, source):
 
 
 def _check_pose(T: np.ndarray, i: int, source: str, tol: float = 1e-6) -> None:
-    """A camera pose must be a finite rigid transform: orthonormal rotation with det +1, last row 0 0 0 1."""
-    why = rigid_transform_problem(T, tol)
+    """A camera pose must be a finite rigid transform (orthonormal rotation with det +1, last row 0 0 0 1) whose
+    translation lies within the renderer's coordinate cap (:func:`~simsensors.geometry.camera_pose_problem`)."""
+    why = camera_pose_problem(T, tol)
     if why:
         raise SceneError(f"pose {i}: {why}", source, "trajectory", "poses_T_world_cam")
 
@@ -227,6 +230,10 @@ def _trajectory(raw, source):
                 raise SceneError(f"pose {len(out)} of the arc looks along the world's y axis, the cameras' "
                                  f"'up' ({e}): keep elevation_deg within (-90, 90)", source, "trajectory",
                                  "elevation_deg") from None
+            why = camera_pose_problem(out[-1])
+            if why:
+                raise SceneError(f"pose {len(out) - 1} of the arc (centre_m {centre.tolist()}, radius_m {radius:g}): "
+                                 f"{why}", source, "trajectory", "radius_m")
         out = tuple(out)
     t.done()
     return out
@@ -256,6 +263,12 @@ def _validate_placement(scene: Scene, source: str) -> None:
     poses = [("camera", scene.T_world_cam)] + [(f"trajectory pose {i}", T) for i, T in enumerate(scene.trajectory)]
     for i, o in enumerate(scene.objects):
         corners = o.corners_world()
+        reach = o.reach_m()
+        if not reach <= MAX_COORDINATE_M:
+            # each field is capped on its own (fields.MAX_LENGTH_M); a size added to a position can still pass it
+            raise SceneError(f"the object reaches {reach:.6g} m from the origin on an axis, beyond the "
+                             f"+-{MAX_COORDINATE_M:g} m the renderer holds (float32)", source,
+                             f"objects[{i}] (kind '{o.kind}')", "position_m")
         for label, T in poses:
             cam = T[:3, 3]
             if _contains(o, cam):

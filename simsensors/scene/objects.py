@@ -20,10 +20,11 @@ from typing import ClassVar
 
 import numpy as np
 
-from .._optional import trimesh
 from ..geometry import rotation_xyz_deg
+from .errors import FieldError
 from .fields import Table
 from .materials import get_material, list_materials
+from .mesh_files import check_mesh, read_mesh_file
 
 __all__ = ["Primitive", "SceneObject", "Board", "Box", "Sphere", "Mesh", "register_kind",
            "object_kinds", "object_class", "ParseContext"]
@@ -134,6 +135,11 @@ class SceneObject:
         lo, hi = self.local_bounds()
         c = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
         return c @ self.R.T + np.asarray(self.position_m)
+
+    def reach_m(self) -> float:
+        """The largest absolute world coordinate (metres) of the object, from its bounding box (the scene loader
+        holds it within :data:`~simsensors.geometry.MAX_COORDINATE_M`)."""
+        return float(np.max(np.abs(self.corners_world())))
 
     # -- parsing --------------------------------------------------------------------------------
     @classmethod
@@ -271,9 +277,13 @@ class Sphere(SceneObject):
 @register_kind("mesh")
 @dataclass(frozen=True)
 class Mesh(SceneObject):
-    """Triangle mesh loaded from a file (PLY/OBJ/STL via trimesh), scaled then posed.
+    """Triangle mesh loaded from a file (PLY/OBJ/STL via trimesh, plain or compressed), scaled then posed.
 
-    ``path`` is resolved relative to the scene file, then to the repository's ``artefacts/`` folder.
+    ``path`` is resolved relative to the scene file, then to the repository's ``artefacts/`` folder. The file is
+    read and checked when the object is made (:mod:`simsensors.scene.mesh_files`: its size or expanded size,
+    finite vertices, face indices in range, a triangle of non-zero area, and the scaled, posed vertices within
+    the renderer's coordinate cap); a problem is a :class:`~simsensors.scene.errors.FieldError` naming the file
+    and the field.
     """
 
     path: str = ""
@@ -281,25 +291,18 @@ class Mesh(SceneObject):
 
     def __post_init__(self):
         super().__post_init__()
-        if not self.scale > 0:
-            raise ValueError(f"scale must be positive, got {self.scale!r}")
+        if isinstance(self.scale, bool) or not isinstance(self.scale, (int, float, np.integer, np.floating)) \
+                or not self.scale > 0:
+            raise FieldError(f"expected a positive number, got {self.scale!r}", "scale")
         object.__setattr__(self, "_cache", {})
         self._load()  # fail early on a broken mesh
 
     def _load(self):
         cache = self.__dict__["_cache"]
         if "mesh" not in cache:
-            p = Path(self.path)
-            if not p.is_file():
-                raise ValueError(f"mesh file not found: {self.path}")
-            try:
-                m = trimesh.load(p, force="mesh", process=False)
-            except Exception as e:  # trimesh raises many kinds
-                raise ValueError(f"mesh file {self.path} does not load: {e}") from None
-            if not hasattr(m, "faces") or len(m.faces) == 0:
-                raise ValueError(f"mesh file {self.path} has no triangles")
-            cache["mesh"] = (np.asarray(m.vertices, dtype=np.float64) * self.scale,
-                             np.asarray(m.faces, dtype=np.int64))
+            v, f = read_mesh_file(self.path)
+            check_mesh(self.path, v, f, self.scale, self.T_world_obj)
+            cache["mesh"] = (v * self.scale, f)
         return cache["mesh"]
 
     def primitives(self):
@@ -317,6 +320,11 @@ class Mesh(SceneObject):
     def local_bounds(self):
         v, _ = self._load()
         return np.stack([v.min(axis=0), v.max(axis=0)])
+
+    def reach_m(self) -> float:
+        """From the posed vertices themselves (the rotated bounding box can reach further)."""
+        v, _ = self._load()
+        return float(np.max(np.abs(v @ self.R.T + np.asarray(self.position_m))))
 
     @classmethod
     def from_table(cls, t, ctx):

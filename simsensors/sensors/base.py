@@ -22,6 +22,8 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import os
+import resource
 import time
 import typing
 from typing import ClassVar
@@ -29,15 +31,17 @@ from typing import ClassVar
 import numpy as np
 
 from ..frame import Frame
-from ..geometry import rigid_transform_problem
+from ..geometry import camera_pose_problem, rigid_transform_problem
 from ..render import render
-from ..render.request import RenderRequest
+from ..render.request import TRUTH_CHANNELS, RenderRequest
+from ..scene.camera import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE_PX, image_size_problem
 from ..scene.loading import object_containing
 from ..scene.scene import Scene
 
 __all__ = ["Sensor", "seed_sequence", "check_seed", "Rule", "RULE_KEY", "rule", "finite", "positive", "non_negative",
            "at_least", "count", "in_range", "unit_interval", "open_unit", "percent", "fov", "one_of", "vector",
-           "field_rules", "rule_problems", "check_rules"]
+           "image_side", "samples", "field_rules", "rule_problems", "check_rules", "check_image_size",
+           "MAX_IMAGE_SIDE_PX", "MAX_IMAGE_PIXELS", "MAX_SPP", "available_memory_bytes"]
 
 
 def _prefixed(sensor: str, e: Exception) -> str:
@@ -272,6 +276,31 @@ def vector(size: int, default=dataclasses.MISSING, *, positive: bool = False, **
     return rule(default, size=int(size), **kw)
 
 
+#: the most samples per pixel of a rendered image: 64 times the largest default (16 spp). Monte Carlo noise falls
+#: as 1 / sqrt(spp), so 1024 spp leave 1/32 of one sample's, far below every modelled sensor noise, while render
+#: time grows with spp (a 640 x 480 path-traced image: 3.9 s at 128 spp on 2 cores, so about 30 s at 1024)
+MAX_SPP = 1024
+
+
+def image_side(default=dataclasses.MISSING, **kw) -> dataclasses.Field:
+    """An image width or height: [1, :data:`MAX_IMAGE_SIDE_PX`] px (the pixel count is checked by the sensor)."""
+    return in_range(1, MAX_IMAGE_SIDE_PX, default, what="an image side", unit="px", **kw)
+
+
+def samples(default=dataclasses.MISSING, **kw) -> dataclasses.Field:
+    """Samples per pixel of a rendered image: [1, :data:`MAX_SPP`]."""
+    return in_range(1, MAX_SPP, default, what="samples per pixel", **kw)
+
+
+def check_image_size(what: str, width, height) -> None:
+    """Raise ValueError naming ``what`` (e.g. ``"the projector pattern"``) when an image of ``width`` x ``height``
+    px is too large to render or hold (:func:`~simsensors.scene.camera.image_size_problem`). For sensors whose
+    planning allocates an image from several parameters: call it in :meth:`Sensor.check_params`."""
+    why = image_size_problem(width, height)
+    if why:
+        raise ValueError(f"{what} would be {why}")
+
+
 @functools.lru_cache(maxsize=None)
 def field_rules(cls: type) -> tuple:
     """``((field, Rule or None), ...)`` of the dataclass ``cls``, in field order."""
@@ -324,6 +353,112 @@ def _check_param_ranges(sensor: str, Params, values: dict) -> None:
         raise ValueError(f"sensor {sensor!r}: parameter value(s) out of range: {'; '.join(bad)}")
 
 
+# ---------------------------------------------------------------------------------------------------
+# memory: what a capture would need at its peak, against what the machine has. Each figure is a measured peak
+# with headroom (Mitsuba 3.9.1, LLVM backend, 2 cores: peak resident size of one capture, less the process
+# before it), so the estimate errs high: the built-in sensors at their default sizes measure 0.05-1.4 GB and are
+# estimated at 1.0-3.6 GB. A capture whose estimate exceeds the memory available is refused before it renders.
+
+#: each imager's rendered channels kept until processing (about 7 float32 truth values and an RGB image a pixel)
+OUTPUT_BYTES_PER_PIXEL = 64
+#: the render of the exact truth (one sample a pixel; its film, the Dr.Jit tensor, the numpy copies): measured
+#: 165-170 bytes a pixel (7.9 GB at 100000 x 480 px); renders run one after another, so the largest counts
+RENDER_BYTES_PER_PIXEL = 512
+#: an image rendered through the Monte Carlo denoiser (its feature render and filters): measured about 930 bytes
+#: a pixel at 640 x 480; the ``direct`` and ``path`` integrators hold no per-sample memory (2 and 16 spp peak
+#: alike at 2560 x 1920)
+DENOISE_BYTES_PER_PIXEL = 2048
+#: a custom integrator (the ToF's) keeps each sample's channels until it sums them per pixel: measured about 61
+#: bytes a sample for the pulsed ToF's 11 channels (1280 x 960 px at 12 and 48 spp: 2.0 and 4.5 GB); 160 here,
+#: for integrators with more channels
+CUSTOM_BYTES_PER_SAMPLE = 160
+#: ... and about 1000 bytes a pixel besides (its reductions and filters)
+CUSTOM_BYTES_PER_PIXEL = 2048
+#: the sensors' processing, per rendered pixel of every imager (noise, filters, matching in numpy): measured at
+#: most 350 bytes a pixel (the OAK-D-Lite, its cost volume included; the D415 186 besides its volumes, the ToF
+#: 144); a sensor with larger working volumes adds them (:meth:`Sensor.processing_bytes`)
+PROCESS_BYTES_PER_PIXEL = 1024
+#: what the process holds besides the capture is already in use, so it is not counted; this much is kept free
+#: for the scene's geometry, Dr.Jit's kernel cache and the frame being written
+BASE_BYTES = 512 * 2 ** 20
+
+
+def _gib(n: float) -> str:
+    return f"{n / 2 ** 30:.1f} GiB" if n >= 2 ** 30 else f"{n / 2 ** 20:.0f} MiB"
+
+
+def _read_int(path: str) -> int | None:
+    try:
+        with open(path, encoding="ascii") as f:
+            text = f.read().strip()
+        return None if text == "max" else int(text)
+    except (OSError, ValueError):
+        return None
+
+
+def _proc_field(path: str, key: str) -> int | None:
+    """``key: <n> kB`` of a /proc file, in bytes."""
+    try:
+        with open(path, encoding="ascii") as f:
+            for line in f:
+                if line.startswith(key + ":"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def _cgroup_stat(path: str, key: str) -> int:
+    try:
+        with open(path, encoding="ascii") as f:
+            for line in f:
+                k, _, v = line.partition(" ")
+                if k == key:
+                    return int(v)
+    except (OSError, ValueError):
+        pass
+    return 0
+
+
+def available_memory_bytes() -> tuple[int, str] | None:
+    """``(bytes, where the figure comes from)``: the memory a capture may still use, the least of the kernel's
+    ``MemAvailable`` (``/proc/meminfo``; elsewhere ``SC_AVPHYS_PAGES``), the control group's limit less its use
+    (less reclaimable page cache), and the address-space limit ``RLIMIT_AS`` less this process's size; None where
+    none can be read."""
+    found = []
+    avail = _proc_field("/proc/meminfo", "MemAvailable")
+    if avail is None:
+        try:
+            avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (ValueError, OSError, AttributeError):
+            avail = None
+    if avail is not None:
+        found.append((avail, "available memory"))
+    for limit_f, usage_f, stat_f, key in (
+            ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current", "/sys/fs/cgroup/memory.stat",
+             "inactive_file"),
+            ("/sys/fs/cgroup/memory/memory.limit_in_bytes", "/sys/fs/cgroup/memory/memory.usage_in_bytes",
+             "/sys/fs/cgroup/memory/memory.stat", "total_inactive_file")):
+        limit, usage = _read_int(limit_f), _read_int(usage_f)
+        if limit is not None and usage is not None and limit < 2 ** 60:
+            found.append((max(0, limit - usage + _cgroup_stat(stat_f, key)), "the control group's memory limit"))
+            break
+    soft = resource.getrlimit(resource.RLIMIT_AS)[0]
+    if soft != resource.RLIM_INFINITY:
+        size = _proc_field("/proc/self/status", "VmSize") or 0
+        found.append((max(0, soft - size), "the address-space limit (ulimit -v)"))
+    return min(found) if found else None
+
+
+def _pixels(imager) -> int:
+    return int(imager.intrinsics.width) * int(imager.intrinsics.height)
+
+
+def _draws_samples(imager) -> bool:
+    """Whether the imager renders a channel beyond the exact truth (which takes one sample a pixel)."""
+    return any(c not in TRUTH_CHANNELS for c in imager.channels)
+
+
 def check_seed(seed, what: str = "seed") -> int:
     """``seed`` as an int, or a ValueError naming it: a whole number (an int or numpy integer, not a bool, a
     float or a string) in [0, 2**63). Every random stream of a capture is derived from it
@@ -368,11 +503,14 @@ class Sensor:
         except (ValueError, TypeError) as e:
             raise ValueError(_prefixed(self.name, e)) from None
         try:
-            self.intrinsics  # noqa: B018 - a size or focal length the imager cannot have fails here, not at capture
+            K = self.intrinsics   # a size or focal length the imager cannot have fails here, not at capture
         except NotImplementedError:
-            pass
+            K = None
         except (ValueError, TypeError) as e:
             raise ValueError(f"sensor {self.name!r}: its parameters give no valid image geometry: {e}") from None
+        why = None if K is None else image_size_problem(K.width, K.height)
+        if why:
+            raise ValueError(f"sensor {self.name!r}: its depth image would be {why}")
         try:
             self.check_params()
         except (ValueError, TypeError) as e:
@@ -416,17 +554,10 @@ class Sensor:
         if stream is not None and not isinstance(stream, dict):
             raise TypeError(f"stream must be a dict (the device state of a stream) or None, "
                             f"got {type(stream).__name__}")
-        T = scene.T_world_cam if pose is None else np.asarray(pose, dtype=np.float64)
-        why = rigid_transform_problem(T)
-        if why:
-            raise ValueError(f"pose (T_world_cam) is not a rigid camera pose: {why}")
-        if pose is not None:
-            hit = object_containing(scene, T[:3, 3])
-            if hit is not None:
-                raise ValueError(f"pose (T_world_cam): the camera at {T[:3, 3].round(4).tolist()} is inside "
-                                 f"object {hit[0]} (kind '{hit[1].kind}') of scene {scene.name!r}")
+        T = self._camera_pose(scene, pose)
         t0 = time.perf_counter()
         req = self.plan(scene, T, seed)
+        self.check_request(req)
         t1 = time.perf_counter()
         views = render(req)
         t2 = time.perf_counter()
@@ -441,6 +572,92 @@ class Sensor:
              **{f"render_{k}_{n}": s for k, v in views.items() for n, s in v.timings_s.items()}})
         return frame
 
+    def _camera_pose(self, scene, pose) -> np.ndarray:
+        """``T_world_cam`` of a capture: ``pose`` or the scene camera, a rigid transform within the coordinate
+        cap, not inside an object; else ValueError."""
+        T = scene.T_world_cam if pose is None else np.asarray(pose, dtype=np.float64)
+        why = rigid_transform_problem(T)
+        if why:
+            raise ValueError(f"pose (T_world_cam) is not a rigid camera pose: {why}")
+        why = camera_pose_problem(T)
+        if why:
+            raise ValueError(f"pose (T_world_cam): {why}")
+        if pose is not None:
+            hit = object_containing(scene, T[:3, 3])
+            if hit is not None:
+                raise ValueError(f"pose (T_world_cam): the camera at {T[:3, 3].round(4).tolist()} is inside "
+                                 f"object {hit[0]} (kind '{hit[1].kind}') of scene {scene.name!r}")
+        return T
+
+    # -- resources ---------------------------------------------------------------------------------
+    def processing_bytes(self, request: RenderRequest) -> int:
+        """Memory (bytes) the sensor's processing of ``request``'s views needs: :data:`PROCESS_BYTES_PER_PIXEL`
+        a rendered pixel; a sensor with larger working volumes (the stereo cameras' cost volumes) adds them."""
+        return PROCESS_BYTES_PER_PIXEL * sum(_pixels(i) for i in request.imagers)
+
+    def memory_estimate(self, request: RenderRequest) -> dict:
+        """Bytes a capture of the planned ``request`` would need at its peak, by part, and ``total``:
+        ``images`` (every imager's channels, kept until processing), ``render`` (the largest single render:
+        the truth, a denoised image, or a custom integrator's samples), ``patterns`` (projector bitmaps and
+        their copies), ``processing`` (:meth:`processing_bytes`) and ``reserve`` (:data:`BASE_BYTES`).
+        High on purpose (see the constants)."""
+        images = render_peak = 0
+        for im in request.imagers:
+            n = _pixels(im)
+            images += n * OUTPUT_BYTES_PER_PIXEL
+            peak = n * RENDER_BYTES_PER_PIXEL                    # the exact truth, or a plain direct/path image
+            if _draws_samples(im):
+                if getattr(im, "denoise", False):
+                    peak = max(peak, n * DENOISE_BYTES_PER_PIXEL)
+                if im.integrator not in ("direct", "path"):
+                    peak = max(peak, n * (CUSTOM_BYTES_PER_PIXEL + int(im.spp) * CUSTOM_BYTES_PER_SAMPLE))
+            render_peak = max(render_peak, peak)
+        pat = sum(8 * int(np.asarray(e.pattern).size) for e in request.emitters if hasattr(e, "pattern"))
+        est = {"images": int(images), "render": int(render_peak), "patterns": int(pat),
+               "processing": int(self.processing_bytes(request)), "reserve": BASE_BYTES}
+        est["total"] = sum(est.values())
+        return est
+
+    def check_request(self, request: RenderRequest) -> dict:
+        """Refuse a planned capture that is too large to render (an imager's size or samples per pixel, a
+        projector pattern's size) or that would need more memory than the machine has
+        (:meth:`memory_estimate` against :func:`available_memory_bytes`), with a ValueError that names the
+        sensor and says how much it would need; else return the estimate. :meth:`capture` calls it between
+        planning and rendering."""
+        for im in request.imagers:
+            why = image_size_problem(im.intrinsics.width, im.intrinsics.height)
+            if why:
+                raise ValueError(f"sensor {self.name!r}: its {im.name!r} image would be {why}")
+            if _draws_samples(im) and int(im.spp) > MAX_SPP:
+                raise ValueError(f"sensor {self.name!r}: its {im.name!r} image would take {im.spp} samples per "
+                                 f"pixel, more than the {MAX_SPP} an image may take")
+        for e in request.emitters:
+            if hasattr(e, "pattern"):
+                h, w = np.asarray(e.pattern).shape[:2]
+                why = image_size_problem(w, h)
+                if why:
+                    raise ValueError(f"sensor {self.name!r}: its projector pattern would be {why}")
+        est = self.memory_estimate(request)
+        avail = available_memory_bytes()
+        if avail is not None and est["total"] > avail[0]:
+            size = ", ".join(f"{im.name} {im.intrinsics.width} x {im.intrinsics.height}"
+                             + (f" at {im.spp} spp" if _draws_samples(im) else "") for im in request.imagers)
+            parts = ", ".join(f"{k} {_gib(v)}" for k, v in est.items() if k != "total" and v)
+            raise ValueError(f"sensor {self.name!r}: a capture ({size}) would need about {_gib(est['total'])} of "
+                             f"memory ({parts}; an upper estimate), but {_gib(avail[0])} is available "
+                             f"({avail[1]}); lower the image size or the samples per pixel")
+        return est
+
+    def check_capture(self, scene, seed: int = 0, pose: np.ndarray | None = None) -> dict:
+        """What :meth:`capture` checks before it renders (the pose, the planned images and the memory they would
+        need), without rendering: raises ValueError (TypeError for a scene that is no Scene) or returns the
+        memory estimate. The command line runs it before it writes anything."""
+        seed = check_seed(seed)
+        if not isinstance(scene, Scene):
+            raise TypeError(f"scene must be a Scene (e.g. ss.load_scene(name)), got {type(scene).__name__}")
+        T = self._camera_pose(scene, pose)
+        return self.check_request(self.plan(scene, T, seed))
+
     def capture_stream(self, scene, poses, seed: int = 0):
         """Frames of one stream along ``poses`` (a generator, one frame at a time).
 
@@ -454,6 +671,12 @@ class Sensor:
         seed = check_seed(seed)
         stream = {}
         for i, T in enumerate(poses):
+            try:
+                why = camera_pose_problem(T)
+            except (ValueError, TypeError) as e:
+                why = str(e)
+            if why:
+                raise ValueError(f"poses[{i}] (T_world_cam) cannot be a camera pose: {why}")
             yield self.capture(scene, seed=seed + i, pose=T, stream=stream)
 
     def describe(self) -> dict:
