@@ -1,14 +1,18 @@
 """The ``simsensors`` command.
 
-Exit codes: 0 success, 2 bad input (scene file, sensor name, preset, parameter, output directory),
-1 an unexpected failure. Errors print one line, without a traceback (``--debug`` shows it).
+Exit codes: 0 success, 2 bad input (scene file, sensor name, preset, parameter, output directory, an output
+directory another run is writing), 1 an unexpected failure, 128 + the signal's number when SIGINT, SIGTERM or
+SIGHUP stopped it (130, 143, 129; the clean-up ran, as for Ctrl-C). Errors print one line, without a traceback
+(``--debug`` shows it).
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import shutil
+import signal
 import sys
 import tempfile
 import time
@@ -16,11 +20,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ._files import (OutputError, OutputLock, atomic_write_text, interrupts_deferred, missing_dirs,
+                     read_json_object, restore_signals, signals_as_interrupt, visible_entries)
 from .dataset import DatasetError, write_dataset
-from .dataset.io import DEPTH_SCALE_M, _imwrite16, depth_to_png16, missing_dirs
+from .dataset.io import DEPTH_SCALE_M, _imwrite16, depth_to_png16
 from .metrology.fits import fit_plane_lsq, fit_sphere_lsq
 from .scene import SceneError, list_scenes, load_scene
 from .sensors import list_sensors, make_sensor, sensor_class, sensor_status
+from .studies.common import check_study_out
 
 __all__ = ["main"]
 
@@ -89,7 +96,9 @@ def cmd_render(a) -> int:
         if not a.quiet:
             msg = "skipped (already complete)" if info == "skipped" else (
                 f"valid {info['valid_pct']:.1f} %"
-                + (f", rmse {info['rmse_mm']:.2f} mm" if info.get("rmse_mm") is not None else ""))
+                + (f", rmse {info['rmse_mm']:.2f} mm" if info.get("rmse_mm") is not None else "")
+                + (f" (captured again: the damaged frame is kept as {info['replaced']})" if info.get("replaced")
+                   else ""))
             print(f"frame {i + 1}/{n}: {msg}", flush=True)
     try:
         res = write_dataset(scene, sensor, a.out, frames=a.frames, seed=a.seed, progress=progress, stream=a.stream)
@@ -173,48 +182,94 @@ def demo_checks(scene, frame) -> list[str]:
     return lines
 
 
+#: the demo's files, and its format marker: ``demo.json`` is a JSON object with ``"format": DEMO_FORMAT``
+DEMO_FILES = ("depth.png", "depth_vis.png", "points.ply")
+DEMO_FORMAT = "simsensors-demo/1"
+
+
+def _check_demo_out(out: Path) -> None:
+    """``--out`` of the demo: new, empty (hidden files aside) or an earlier demo's output (its ``demo.json``
+    carries the marker), whose files the demo replaces; anything else is refused untouched."""
+    try:
+        if not out.is_dir() or not visible_entries(out):
+            return
+        marker = read_json_object(out / "demo.json")
+    except OSError as e:
+        raise UsageError(f"--out {out} cannot be read: {e.strerror or e}") from None
+    if marker is not None and marker.get("format") == DEMO_FORMAT:
+        return
+    older = " (a demo written before simsensors 0.3.0 has none)" if all((out / n).is_file() for n in DEMO_FILES) else ""
+    raise UsageError(f"--out {out} exists, is not empty and holds no simsensors demo (no demo.json with \"format\": "
+                     f"\"{DEMO_FORMAT}\"{older}); nothing was changed; choose a new or empty directory")
+
+
 def cmd_demo(a) -> int:
     """Render the demo scene with the ideal sensor; write depth PNGs and a PLY; print a summary."""
     scene = _load_scene(a.scene)
     sensor = _make_sensor(a.sensor, None, {})
     out = Path(a.out)
-    if out.exists() and not out.is_dir():
+    made_dirs, blocker = missing_dirs(out)
+    if blocker == out:
         raise UsageError(f"--out {out} exists and is not a directory")
-    made, blocker = missing_dirs(out)
     if blocker is not None:
         raise UsageError(f"--out {out}: {blocker} is a file, not a directory")
-    names = ("depth.png", "depth_vis.png", "points.ply")
-    taken = [n for n in names if (out / n).is_dir()]
+    names = DEMO_FILES
+    taken = [n for n in (*names, "demo.json") if (out / n).is_dir()]
     if taken:
         raise UsageError(f"cannot write the demo's files to {out}: {', '.join(taken)} there is a directory")
-    t0 = time.perf_counter()
+    _check_demo_out(out)
     try:
-        frame = sensor.capture(scene, seed=a.seed)
-    except ValueError as e:
+        for d in reversed(made_dirs):
+            d.mkdir(exist_ok=True)
+    except OSError as e:
+        _remove_empty_dirs(made_dirs)
+        raise UsageError(f"cannot write the demo's files to {out}: {e.strerror or e}") from None
+    lock = OutputLock(out, "demo")
+    try:
+        lock.acquire()
+    except OutputError as e:
+        _remove_empty_dirs(made_dirs)
         raise UsageError(str(e)) from None
-    t1 = time.perf_counter()
-    # all three files into a temporary directory first, then moved into place: a failure leaves none of them
-    tmp = None
+    made, tmp, kept = [], None, False        # made: the files this run created in out
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=".demo-tmp-", dir=out))
-        _imwrite16(tmp / "depth.png", depth_to_png16(frame.depth_m))
-        depth_colormap_png(frame.depth_m, tmp / "depth_vis.png")
-        frame.save_points(tmp / "points.ply")
-        for n in names:
-            (tmp / n).replace(out / n)
-    except (OSError, ValueError) as e:
-        if tmp is not None:
-            shutil.rmtree(tmp, ignore_errors=True)
-        for d in made:                           # deepest first: only directories this run created, if empty
-            try:
-                d.rmdir()
-            except OSError:
-                pass
-        raise UsageError(f"cannot write the demo's files to {out}: {getattr(e, 'strerror', None) or e}") from None
+        _check_demo_out(out)                 # again, now that no other run writes here
+        t0 = time.perf_counter()
+        try:
+            frame = sensor.capture(scene, seed=a.seed)
+        except ValueError as e:
+            raise UsageError(str(e)) from None
+        t1 = time.perf_counter()
+        # all files into a temporary directory first, then moved into place, the marker first: a failure leaves
+        # none of them
+        try:
+            tmp = Path(tempfile.mkdtemp(prefix=".demo-tmp-", dir=out))
+            atomic_write_text(tmp / "demo.json", json.dumps({"format": DEMO_FORMAT, "scene": scene.name,
+                                                             "sensor": sensor.name, "seed": a.seed,
+                                                             "files": list(names)}, indent=1))
+            _imwrite16(tmp / "depth.png", depth_to_png16(frame.depth_m))
+            depth_colormap_png(frame.depth_m, tmp / "depth_vis.png")
+            frame.save_points(tmp / "points.ply")
+            for n in ("demo.json", *names):
+                existed = os.path.lexists(out / n)
+                (tmp / n).replace(out / n)
+                if not existed:
+                    made.append(out / n)
+        except (OSError, ValueError) as e:
+            raise UsageError(f"cannot write the demo's files to {out}: {getattr(e, 'strerror', None) or e}") from None
+        kept = True
     finally:
-        if tmp is not None:
-            shutil.rmtree(tmp, ignore_errors=True)
+        with interrupts_deferred():
+            if tmp is not None:
+                shutil.rmtree(tmp, ignore_errors=True)
+            if not kept:
+                for p in reversed(made):
+                    try:
+                        p.unlink()
+                    except OSError:
+                        pass
+            lock.release(remove_lock_file=not kept)
+            if not kept:
+                _remove_empty_dirs(made_dirs)   # deepest first: only directories this run created, if empty
     s = frame.summary()
     rng = (f"depth {s['depth_min_m']:.3f}-{s['depth_max_m']:.3f} m" if s["depth_min_m"] is not None
            else "no valid depth (nothing in view?)")
@@ -263,27 +318,24 @@ def _refuse_unused(a, flags: dict, why: str) -> None:
         raise UsageError(f"{', '.join(used)} {'has' if len(used) == 1 else 'have'} no effect {why}")
 
 
-#: files by which a directory is recognised as the output of each study, so that a rerun resumes it and any
-#: other non-empty directory (someone's folder, the other study's output) is refused
-_STUDY_MARKERS = {"thesis": ("status.csv", "run.json", "parts"), "pepper": ("study.json", "inputs.csv")}
+def _remove_empty_dirs(dirs) -> None:
+    for d in dirs:
+        try:
+            d.rmdir()
+        except OSError:
+            pass
 
 
 def _check_study_out(out, study: str) -> None:
     """``--out`` of a study: a new directory, an empty one (hidden files such as ``.DS_Store`` aside) or an
-    earlier output of the same study; not a file, not below a file, not a non-empty directory of something
-    else (the study writes parts/, figures/, results.csv and its report into it)."""
-    out = Path(out)
-    blocker = missing_dirs(out)[1]
-    if blocker is not None:
-        raise UsageError(f"--out {out}: {blocker} is a file, not a directory")
-    if not out.is_dir() or not any(not p.name.startswith(".") for p in out.iterdir()):
-        return
-    mine = _STUDY_MARKERS.get(study, ())
-    if any((out / m).exists() for m in mine):
-        return
-    other = [s for s, ms in _STUDY_MARKERS.items() if s != study and any((out / m).exists() for m in ms)]
-    what = f"the {other[0]} study's output" if other else f"no {study} study (no {', '.join(mine)})"
-    raise UsageError(f"--out {out} exists, is not empty and holds {what}; choose a new or empty directory")
+    earlier output of the same study, recognised by the format marker in its run file
+    (``simsensors.studies.common.STUDY_MARKERS``, where a new study adds its own); not a file, not below a
+    file, not a non-empty directory of something else (the study writes parts/, figures/, results.csv and its
+    report into it). The runners check again, under the folder's lock."""
+    try:
+        check_study_out(out, study)
+    except OutputError as e:
+        raise UsageError(str(e)) from None
 
 
 def cmd_study(a) -> int:
@@ -318,7 +370,10 @@ def cmd_study(a) -> int:
             from .studies.thesis import EXPERIMENTS, StudyConfig  # deferred: loads for study commands only
             config = StudyConfig(quick=a.quick, roi=a.roi or "truth", sensor_params=params, repeats=a.repeats,
                                  experiments=experiments or EXPERIMENTS)
-        return run_thesis_study(out=a.out, quick=a.quick, sensors=a.sensors, jobs=a.jobs, config=config) or 0
+        try:
+            return run_thesis_study(out=a.out, quick=a.quick, sensors=a.sensors, jobs=a.jobs, config=config) or 0
+        except OutputError as e:
+            raise UsageError(str(e)) from None
     if a.study == "pepper":
         if a.param or a.repeats != 1:
             raise UsageError("--param and --repeats apply to the thesis study only")
@@ -327,7 +382,10 @@ def cmd_study(a) -> int:
                            "--jobs": a.jobs != 1},
                        "on the Pepper study (they apply to the thesis study only)")
         from .studies.pepper.study import run_pepper_study  # deferred: loads for study commands only
-        return run_pepper_study(out=a.out, quick=a.quick) or 0
+        try:
+            return run_pepper_study(out=a.out, quick=a.quick) or 0
+        except OutputError as e:
+            raise UsageError(str(e)) from None
     raise UsageError(f"unknown study {a.study!r}")
 
 
@@ -445,20 +503,26 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     parser = build_parser()
     a = parser.parse_args(argv)
+    # SIGTERM (kill, a batch system) and SIGHUP (the terminal closed) stop a run as Ctrl-C does: complete frames
+    # and study parts are kept, a partial frame and a new dataset without a frame are removed
+    previous = signals_as_interrupt()
     try:
         return int(a.fn(a) or 0)
-    except UsageError as e:
+    except (UsageError, OutputError) as e:
         print(f"simsensors: error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("simsensors: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:
+        signum = int(getattr(e, "signum", signal.SIGINT))
+        print(f"simsensors: interrupted ({signal.Signals(signum).name})", file=sys.stderr)
+        return 128 + signum
     except Exception as e:  # noqa: BLE001
         if a.debug:
             raise
         print(f"simsensors: failed: {type(e).__name__}: {e} (rerun with --debug for the traceback)",
               file=sys.stderr)
         return 1
+    finally:
+        restore_signals(previous)
 
 
 if __name__ == "__main__":

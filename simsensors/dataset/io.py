@@ -250,26 +250,39 @@ class _Plan:
     old: dict | None = None
 
 
-def _plan_write(out: Path, manifest: dict, frames: int, stream: bool) -> _Plan:
-    """Look at ``out`` (reading only) and raise :class:`DatasetError` if this run may not write there: a file,
-    a non-empty directory that is not a simsensors dataset, a damaged dataset, another dataset, frames of
-    another simsensors version or code."""
+def _owned(out: Path) -> dict | None:
+    """Look at ``out`` (reading only) and raise :class:`DatasetError` unless this run may take its lock and
+    write there: ``out`` new, empty (hidden files aside) or a dataset (its manifest carries the format
+    marker) whose ``frames`` is a directory. Returns that manifest, or None for a new or empty directory."""
     try:
         if not out.exists():
-            return _Plan(True, [False] * frames)
+            return None
         if not out.is_dir():
             raise DatasetError(f"{out} exists and is not a directory; choose an empty or new directory")
         if not visible_entries(out):
-            return _Plan(True, [False] * frames)
-        mpath = out / "manifest.json"
-        old = read_json_object(mpath)
+            return None
+        old = read_json_object(out / "manifest.json")
         if old is None or old.get("format") != FORMAT:
             raise DatasetError(_not_a_dataset(out, old))
         fdir = out / "frames"
         if fdir.exists() and not fdir.is_dir():
             raise DatasetError(f"{out} is a damaged dataset: {fdir} is not a directory; nothing was changed; move "
                                f"it away or choose another --out")
-        on_disk = _frames_on_disk(fdir)
+    except OSError as e:
+        raise DatasetError(f"cannot read {out}: {e.strerror or e}") from None
+    return old
+
+
+def _plan_write(out: Path, manifest: dict, frames: int, stream: bool) -> _Plan:
+    """Look at ``out`` (reading only, under its lock) and raise :class:`DatasetError` if this run may not write
+    there: not :func:`_owned`, a damaged manifest, another dataset, frames of another simsensors version or
+    code."""
+    old = _owned(out)
+    if old is None:
+        return _Plan(True, [False] * frames)
+    mpath = out / "manifest.json"
+    try:
+        on_disk = _frames_on_disk(out / "frames")
         complete = {i for i, d in on_disk.items() if _frame_complete(d)}
     except OSError as e:
         raise DatasetError(f"cannot read {out}: {e.strerror or e}") from None
@@ -387,7 +400,7 @@ def write_dataset(scene, sensor, out_dir, frames: int = 1, seed: int = 0, progre
         raise DatasetError(str(e)) from None
     if blocker is not None and blocker != out:
         raise DatasetError(f"cannot write the dataset to {out}: {blocker} is a file, not a directory")
-    _plan_write(out, manifest, frames, stream)          # every refusal before anything is created
+    _owned(out)                       # a refusal of a directory that is not this run's creates nothing
     made_dirs = []                                      # out and the parents this run creates, deepest first
     try:
         for d in reversed(missing):
@@ -406,11 +419,11 @@ def write_dataset(scene, sensor, out_dir, frames: int = 1, seed: int = 0, progre
         _remove_dirs(made_dirs)
         raise DatasetError(str(e)) from None
     made = []                   # the files and directories this run creates inside out, in order
-    new = True                  # no complete frame from before: a failed run leaves nothing
+    plan = None
     try:
-        # again, now that no other run can write here: one may have, between the first look and the lock
+        # the rest of the checks now that no other run can write here (and the first again: one may have written
+        # between the first look and the lock); a refusal leaves the directory as it was
         plan = _plan_write(out, manifest, frames, stream)
-        new = plan.fresh
         _remove_debris(out, lock.previous)
         mpath = out / "manifest.json"
         fdirs = [out / "frames" / f"{i:06d}" for i in range(frames)]
@@ -474,7 +487,11 @@ def write_dataset(scene, sensor, out_dir, frames: int = 1, seed: int = 0, progre
         with interrupts_deferred():
             # a new dataset without a complete frame (its first frame failed or was interrupted): remove what
             # this run created, newest first, and nothing else
-            leave_nothing = new and not any(_frame_complete(d) for d in _frames_on_disk(out / "frames").values())
+            try:
+                leave_nothing = plan is None or (
+                    plan.fresh and not any(_frame_complete(d) for d in _frames_on_disk(out / "frames").values()))
+            except OSError:
+                leave_nothing = False
             if leave_nothing:
                 for p in reversed(made):
                     try:

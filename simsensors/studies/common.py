@@ -1,4 +1,5 @@
-"""What both study applications share: result CSVs, worker processes, signals and the report helpers.
+"""What both study applications share: result CSVs, their output folder (format marker, lock), worker processes,
+signals and the report helpers.
 
 Written once here; the thesis study (:mod:`simsensors.studies.thesis`) and the Pepper study
 (:mod:`simsensors.studies.pepper`) use them.
@@ -8,20 +9,25 @@ from __future__ import annotations
 import csv
 import ctypes
 import io
+import json
 import math
 import os
 import signal
 import sys
-import threading
+import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
-from .._files import atomic_write_bytes, atomic_write_text, json_default
+from .._files import (OutputError, OutputLock, atomic_write_bytes, atomic_write_text, interrupts_deferred,
+                      json_default, missing_dirs, read_json_object, restore_signals, signals_as_interrupt,
+                      visible_entries)
 from ..render.variant import set_thread_count
 
 __all__ = ["atomic_write_bytes", "atomic_write_text", "json_default", "format_csv_value", "write_csv",
-           "sigterm_as_interrupt", "restore_sigterm", "die_with_parent", "worker_init", "pyplot", "finite",
+           "STUDY_MARKERS", "check_study_out", "study_output", "write_study_marker",
+           "signals_as_interrupt", "restore_signals", "die_with_parent", "worker_init", "pyplot", "finite",
            "format_number", "save_figure"]
 
 
@@ -47,25 +53,121 @@ def write_csv(path: Path, rows, columns) -> None:
     atomic_write_text(path, buf.getvalue())
 
 
+# --------------------------------------------------------------------------- the output folder
+
+#: study -> (its run file, the format marker in it). A folder is a study's output only when its run file is a JSON
+#: object with that ``"format"``: a rerun resumes (thesis) or rewrites (Pepper) only such a folder, and any other
+#: non-empty folder (someone's own ``run.json``, the other study's output, a study of an older simsensors, which
+#: wrote no marker) is refused untouched. The runners write the marker before any other output, so an
+#: interrupted study is still recognised.
+STUDY_MARKERS = {"thesis": ("run.json", "simsensors-study/thesis/1"),
+                 "pepper": ("study.json", "simsensors-study/pepper/1")}
+
+
+def _old_study(info) -> bool:
+    """A run file as simsensors wrote it before the format marker (0.2.0 and earlier: config and finish time)."""
+    return isinstance(info, dict) and "format" not in info and "config" in info and "finished" in info
+
+
+def check_study_out(out, study: str) -> None:
+    """Raise :class:`~simsensors._files.OutputError` unless ``out`` may take ``study``'s output: a new
+    directory, an empty one (hidden files such as ``.DS_Store`` aside) or an earlier output of the same study
+    (:data:`STUDY_MARKERS`); not a file, not below a file, not a path too long, not a non-empty directory of
+    anything else. Reads only."""
+    out = Path(out)
+    blocker = missing_dirs(out)[1]
+    if blocker is not None:
+        raise OutputError(f"--out {out}: {blocker} is a file, not a directory")
+    run_file, fmt = STUDY_MARKERS[study]
+    try:
+        if not out.is_dir() or not visible_entries(out):
+            return
+        info = read_json_object(out / run_file)
+        if info is not None and info.get("format") == fmt:
+            return
+        for other, (other_file, other_fmt) in STUDY_MARKERS.items():
+            if other == study:
+                continue
+            other_info = read_json_object(out / other_file)
+            if other_info is not None and (other_info.get("format") == other_fmt or _old_study(other_info)):
+                raise OutputError(f"--out {out} exists, is not empty and holds the {other} study's output; "
+                                  f"choose a new or empty directory")
+        manifest = read_json_object(out / "manifest.json")
+    except OSError as e:
+        raise OutputError(f"--out {out} cannot be read: {e.strerror or e}") from None
+    found = info.get("format") if info is not None else None
+    if isinstance(found, str) and found.startswith(f"simsensors-study/{study}/"):
+        raise OutputError(f"--out {out} holds a {study} study of format {found!r}, this simsensors writes {fmt!r}; "
+                          f"nothing was changed; choose a new --out")
+    if _old_study(info):
+        raise OutputError(f"--out {out} holds a {study} study written by an older simsensors (its {run_file} has no "
+                          f"\"format\" marker), which is neither resumed nor changed; choose a new --out")
+    if manifest is not None and str(manifest.get("format", "")).startswith("simsensors-dataset/"):
+        raise OutputError(f"--out {out} holds a simsensors dataset, not a {study} study; choose a new or empty "
+                          f"directory")
+    raise OutputError(f"--out {out} exists, is not empty and holds no {study} study (no {run_file} with "
+                      f"\"format\": \"{fmt}\"); nothing was changed; choose a new or empty directory")
+
+
+def write_study_marker(out, study: str, info: dict | None = None, default=json_default) -> None:
+    """Write ``study``'s run file in ``out`` atomically: its format marker, then ``info`` (``default``: the JSON
+    encoder hook for values JSON has no type for)."""
+    run_file, fmt = STUDY_MARKERS[study]
+    atomic_write_text(Path(out) / run_file, json.dumps({"format": fmt, **(info or {})}, indent=2, default=default))
+
+
+@contextmanager
+def study_output(out, study: str, *, start: bool = True):
+    """Check ``out`` (:func:`check_study_out`), create it and hold its lock
+    (:class:`~simsensors._files.OutputLock`: a second run into it fails at once, naming this one) for the block;
+    with ``start``, first write the run file with the marker and ``"status": "running"``, which the study
+    completes at its end. A refusal creates nothing; a directory this run created stays (with its marker)
+    once the block has started."""
+    out = Path(out)
+    check_study_out(out, study)
+    missing = missing_dirs(out)[0]
+    made = []
+    try:
+        for d in reversed(missing):
+            try:
+                d.mkdir()
+            except FileExistsError:
+                continue
+            made.insert(0, d)
+    except OSError as e:
+        _remove_empty(made)
+        raise OutputError(f"cannot create --out {out}: {e.strerror or e}") from None
+    lock = OutputLock(out, f"{study} study")
+    try:
+        lock.acquire()
+    except OutputError:
+        _remove_empty(made)
+        raise
+    try:
+        check_study_out(out, study)             # again, now that no other run writes here
+        if start:
+            write_study_marker(out, study, {"status": "running", "started": time.strftime("%Y-%m-%d %H:%M:%S")})
+    except BaseException:
+        with interrupts_deferred():
+            lock.release(remove_lock_file=True)
+            _remove_empty(made)
+        raise
+    try:
+        yield lock
+    finally:
+        with interrupts_deferred():
+            lock.release()
+
+
+def _remove_empty(dirs) -> None:
+    for d in dirs:
+        try:
+            d.rmdir()
+        except OSError:
+            pass
+
+
 # --------------------------------------------------------------------------- workers and signals
-
-
-def sigterm_as_interrupt():
-    """In the main thread: turn SIGTERM into KeyboardInterrupt (so ``kill`` stops the workers as Ctrl-C does);
-    returns the previous handler for :func:`restore_sigterm`, or None where handlers cannot be set."""
-    if threading.current_thread() is not threading.main_thread():
-        return None
-
-    def handler(signum, frame):
-        raise KeyboardInterrupt(f"signal {signum}")
-
-    return signal.signal(signal.SIGTERM, handler)
-
-
-def restore_sigterm(previous) -> None:
-    """Undo :func:`sigterm_as_interrupt`."""
-    if previous is not None:
-        signal.signal(signal.SIGTERM, previous)
 
 
 def die_with_parent(parent_pid: int) -> None:

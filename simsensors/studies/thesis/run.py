@@ -22,11 +22,14 @@ from ...sensors import list_sensors, make_sensor, sensor_class
 from ..common import (
     atomic_write_bytes,
     atomic_write_text,
+    check_study_out,
     json_default,
-    restore_sigterm,
-    sigterm_as_interrupt,
+    restore_signals,
+    signals_as_interrupt,
+    study_output,
     worker_init,
     write_csv,
+    write_study_marker,
 )
 from .measure import _PRECAPTURE_COST, _PRECAPTURED, _RUN_CONTEXT, MEASURES, _pedal_capture, _rng
 from .plan import (
@@ -224,7 +227,7 @@ def _run_units(units, config, parts_dir, jobs: int, progress: bool):
             ctx = mp.get_context("spawn")
             ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=worker_init,
                                      initargs=(threads, os.getpid()))
-            old_term = sigterm_as_interrupt()
+            old_signals = signals_as_interrupt()
             try:
                 futs = {ex.submit(run_unit_group, g, config, str(parts_dir)): g for g in groups}
                 for fut in as_completed(futs):
@@ -244,7 +247,7 @@ def _run_units(units, config, parts_dir, jobs: int, progress: bool):
                 ex.shutdown(wait=False, cancel_futures=True)
                 raise
             finally:
-                restore_sigterm(old_term)
+                restore_signals(old_signals)
             ex.shutdown(wait=True)
         finally:
             for k, v in saved.items():
@@ -263,20 +266,24 @@ def _run_units(units, config, parts_dir, jobs: int, progress: bool):
 def rewrite_thesis_report(out) -> int:
     """Rewrite the figures, findings and ``report.html`` of a finished study in ``out`` from its
     ``results.csv`` and ``status.csv`` with the current findings and report code, without running a unit
-    (a changed criterion needs no rerun). Raises ValueError naming what is missing."""
+    (a changed criterion needs no rerun). Raises ValueError naming what is missing, and
+    :class:`~simsensors._files.OutputError` (a ValueError) for a folder that is not a thesis study written by
+    this simsensors (no format marker in its ``run.json``) or that another run is writing."""
     out = Path(out)
     missing = [f for f in ("results.csv", "status.csv") if not (out / f).is_file()]
     if missing:
         raise ValueError(f"{out} holds no finished study: {', '.join(missing)} missing")
-    with open(out / "status.csv", newline="") as fh:
-        status = list(csv.DictReader(fh))
-    run_info = {}
-    if (out / "run.json").is_file():
+    check_study_out(out, "thesis")
+    with study_output(out, "thesis", start=False):
+        with open(out / "status.csv", newline="") as fh:
+            status = list(csv.DictReader(fh))
         run_info = json.loads((out / "run.json").read_text())
-    run_info["report_rewritten"] = time.strftime("%Y-%m-%d %H:%M:%S")
+        run_status = run_info.pop("status", "finished")
+        run_info.pop("format", None)
+        run_info["report_rewritten"] = time.strftime("%Y-%m-%d %H:%M:%S")
 
-    write_report(out, rows=read_results(out / "results.csv"), status=status, run_info=run_info)
-    atomic_write_text(out / "run.json", json.dumps(run_info, indent=2, default=str))
+        write_report(out, rows=read_results(out / "results.csv"), status=status, run_info=run_info)
+        write_study_marker(out, "thesis", {"status": run_status, **run_info}, default=str)
     return 0
 
 
@@ -287,7 +294,10 @@ def run_thesis_study(out, quick: bool = False, sensors=None, jobs: int = 1, *, s
     Parameters
     ----------
     out : path
-        Output directory (created; an existing study there is resumed).
+        Output directory: new, empty or a thesis study written by this simsensors (its ``run.json`` carries
+        ``"format": "simsensors-study/thesis/1"``), which is resumed; anything else raises
+        :class:`~simsensors._files.OutputError` (a ValueError) with nothing written, and so does a folder
+        another run is writing (its lock). ``run.json`` with the marker is written first, completed at the end.
     quick : bool
         The quick study (:data:`QUICK_CONFIGS`, :data:`QUICK_PEDAL_FRAMES` frames of the pedal).
     sensors : list of str, optional
@@ -319,9 +329,17 @@ def run_thesis_study(out, quick: bool = False, sensors=None, jobs: int = 1, *, s
     jobs = int(jobs) if jobs else 0
     jobs = jobs if jobs > 0 else (os.cpu_count() or 1)
     out = Path(out)
+    with study_output(out, "thesis"):
+        return _run_thesis_study(out, config, sensors, jobs, scenes, progress, t_start)
+
+
+def _run_thesis_study(out: Path, config: StudyConfig, sensors, jobs: int, scenes, progress: bool,
+                      t_start: float) -> int:
+    """:func:`run_thesis_study` in its locked output folder."""
     parts_dir = out / "parts"
     parts_dir.mkdir(parents=True, exist_ok=True)
-    for tmp in parts_dir.glob(".*.tmp"):        # left by a worker stopped while writing (interrupted run)
+    # left by a worker of a run stopped while writing (no other run writes here now: the folder is locked)
+    for tmp in parts_dir.glob(".*.tmp"):
         tmp.unlink(missing_ok=True)
     sensors = list(sensors) if sensors else list_sensors()
     units, skipped, found = plan_units(sensors, config, scenes)
@@ -365,7 +383,7 @@ def run_thesis_study(out, quick: bool = False, sensors=None, jobs: int = 1, *, s
     if config.figures:
         write_report(out, rows=read_results(out / "results.csv"), status=status, run_info=run_info)
         run_info["elapsed_s"] = time.perf_counter() - t_start
-    atomic_write_text(out / "run.json", json.dumps(run_info, indent=2, default=str))
+    write_study_marker(out, "thesis", {"status": "finished", **run_info}, default=str)
     if progress:
         print(f"thesis study: {len(rows)} result rows, {n_err} failed unit(s), "
               f"{sum(1 for s in status if s['status'] == 'skipped')} skipped; "
