@@ -45,10 +45,14 @@ def test_rerun_skips_complete_frames_and_cleans_partial(demo_scene, tmp_path):
     s = ss.make_sensor("ideal", width=64, height=48)
     out = tmp_path / "ds"
     write_dataset(demo_scene, s, out, frames=1)
-    (out / "frames" / ".000001.tmp-999").mkdir()  # debris of a crashed run
+    # debris of a crashed run, which its lock info file (left behind by the killed process) names
+    (out / "frames" / ".000001.tmp-999").mkdir()
+    (out / ".simsensors.lock.json").write_text(json.dumps({"pid": 999, "writing": ["frames/.000001.tmp-999"]}))
+    (out / "frames" / ".keep").mkdir()            # hidden, named by no run: not simsensors' to remove
     res = write_dataset(demo_scene, s, out, frames=3)
     assert (res["written"], res["skipped"]) == (2, 1)
-    assert not list((out / "frames").glob(".*"))
+    assert [p.name for p in (out / "frames").glob(".*")] == [".keep"]
+    assert not (out / ".simsensors.lock.json").exists()
     with pytest.raises(DatasetError, match="different dataset"):
         write_dataset(demo_scene, ss.make_sensor("ideal", width=32, height=24), out, frames=1)
 
@@ -95,11 +99,13 @@ def test_failed_first_frame_leaves_nothing_and_the_fixed_command_runs(demo_scene
     s2 = ss.make_sensor("ideal", width=32, height=24)
     assert write_dataset(demo_scene, s2, existing, frames=1)["written"] == 1
     assert ss.open_dataset(existing).manifest["sensor"]["params"]["width"] == 32
-    # so is a manifest cut short by a kill, with no frame beside it
+    # a manifest that is not JSON carries no marker: not simsensors' (it writes manifests atomically), refused
     torn = tmp_path / "torn"
     torn.mkdir()
     (torn / "manifest.json").write_text('{"format": "simsensors-da')
-    assert write_dataset(demo_scene, s2, torn, frames=1)["written"] == 1
+    with pytest.raises(DatasetError, match="not a simsensors dataset"):
+        write_dataset(demo_scene, s2, torn, frames=1)
+    assert [p.name for p in torn.iterdir()] == ["manifest.json"]
 
 
 def test_dataset_files_are_strict_json_and_keep_every_truth_channel(demo_scene, tmp_path):
@@ -308,9 +314,9 @@ def test_cli_study_and_demo_output_paths(tmp_path, capsys):
     mine.mkdir()
     (mine / "notes.txt").write_text("keep")
     thesis_out, pepper_out = tmp_path / "th", tmp_path / "pe"
-    for d, marker in ((thesis_out, "status.csv"), (pepper_out, "study.json")):
-        d.mkdir()
-        (d / marker).write_text("")
+    for d, marker, fmt in ((thesis_out, "run.json", "thesis"), (pepper_out, "study.json", "pepper")):
+        d.mkdir()                                      # a study is recognised by the format marker in its run file
+        (d / marker).write_text(json.dumps({"format": f"simsensors-study/{fmt}/1", "status": "running"}))
     hidden = tmp_path / "hidden"                       # only a hidden file: counts as empty
     hidden.mkdir()
     (hidden / ".DS_Store").write_text("")
