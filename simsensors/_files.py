@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import socket
 import threading
@@ -191,10 +192,29 @@ class OutputLock:
             self.info = {"pid": os.getpid(), "host": socket.gethostname(), "purpose": self.purpose,
                          "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
             self._write_info()
-        except BaseException:
+        except BaseException as e:
             self.release(remove_lock_file=True)
+            if isinstance(e, OSError):
+                raise OutputError(f"cannot write to {self.directory}: {e.strerror or e}") from None
             raise
         return self
+
+    def remove_leftovers(self, within=".") -> None:
+        """Remove what a killed holder was writing when it died, as its info file (:attr:`previous`) records
+        it (``writing``, paths relative to the directory): hidden temporary directories directly inside
+        ``within`` (relative to the directory), and nothing else."""
+        writing = (self.previous or {}).get("writing")
+        if not isinstance(writing, list):
+            return
+        parent = Path(os.path.normpath(self.directory / within))
+        for rel in writing:
+            if not isinstance(rel, str) or not rel or "\0" in rel:
+                continue
+            p = Path(os.path.normpath(self.directory / rel))
+            if p.parent != parent or not p.name.startswith(".") or p.name in (".", ".."):
+                continue
+            if p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p, ignore_errors=True)
 
     def update(self, **fields) -> None:
         """Add ``fields`` to the info file (e.g. ``writing=[paths]``: what a killed run leaves half-written)."""

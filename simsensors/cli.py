@@ -233,6 +233,7 @@ def cmd_demo(a) -> int:
     made, tmp, kept = [], None, False        # made: the files this run created in out
     try:
         _check_demo_out(out)                 # again, now that no other run writes here
+        lock.remove_leftovers()              # a killed demo's temporary directory, as its lock info names it
         t0 = time.perf_counter()
         try:
             frame = sensor.capture(scene, seed=a.seed)
@@ -243,6 +244,7 @@ def cmd_demo(a) -> int:
         # none of them
         try:
             tmp = Path(tempfile.mkdtemp(prefix=".demo-tmp-", dir=out))
+            lock.update(writing=[tmp.name])
             atomic_write_text(tmp / "demo.json", json.dumps({"format": DEMO_FORMAT, "scene": scene.name,
                                                              "sensor": sensor.name, "seed": a.seed,
                                                              "files": list(names)}, indent=1))

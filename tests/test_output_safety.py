@@ -201,8 +201,12 @@ def test_a_demo_replaces_only_its_own_files(tmp_path, capsys):
     marker = json.loads((d / "demo.json").read_text())
     assert marker["format"] == "simsensors-demo/1"
     (d / "notes.txt").write_text("mine")
+    (d / ".demo-tmp-dead").mkdir()                                   # a killed demo's, which its lock info names
+    (d / LOCK_INFO_FILE).write_text(json.dumps({"pid": 1, "writing": [".demo-tmp-dead"]}))
+    (d / ".mine").mkdir()
     assert main(["demo", "--out", str(d)]) == 0                      # its own output: rewritten
     assert (d / "notes.txt").read_text() == "mine"
+    assert sorted(p.name for p in d.iterdir() if p.name.startswith(".")) == [".mine", LOCK_FILE]
     (d / "demo.json").unlink()                                       # without the marker: not a demo folder
     before = snapshot(tmp_path)
     assert "holds no simsensors demo" in refused(["demo", "--out", str(d)], capsys)

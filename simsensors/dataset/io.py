@@ -312,23 +312,6 @@ def _plan_write(out: Path, manifest: dict, frames: int, stream: bool) -> _Plan:
     return _Plan(False, [i in complete for i in range(frames)], damaged, int(old.get("frames", 0)), old)
 
 
-def _remove_debris(out: Path, previous: dict | None) -> None:
-    """Remove what a killed writer of this dataset was writing when it died, as its lock info file records it
-    (``writing``: temporary frame directories in ``frames/``); nothing else."""
-    writing = (previous or {}).get("writing")
-    if not isinstance(writing, list):
-        return
-    frames_dir = out / "frames"
-    for rel in writing:
-        if not isinstance(rel, str):
-            continue
-        p = out / rel
-        if p.parent != frames_dir or not p.name.startswith(".") or not _plain_name(p.name):
-            continue
-        if p.is_dir() and not p.is_symlink():
-            shutil.rmtree(p, ignore_errors=True)
-
-
 def _aside(frame_dir: Path) -> Path:
     """A free name to keep a damaged frame directory under: ``frames/.NNNNNN.damaged-K``."""
     k = 1
@@ -424,7 +407,7 @@ def write_dataset(scene, sensor, out_dir, frames: int = 1, seed: int = 0, progre
         # the rest of the checks now that no other run can write here (and the first again: one may have written
         # between the first look and the lock); a refusal leaves the directory as it was
         plan = _plan_write(out, manifest, frames, stream)
-        _remove_debris(out, lock.previous)
+        lock.remove_leftovers("frames")     # a killed writer's half-written frame, as its lock info names it
         mpath = out / "manifest.json"
         fdirs = [out / "frames" / f"{i:06d}" for i in range(frames)]
         done = plan.done
