@@ -40,6 +40,9 @@ class LazyModule(types.ModuleType):
         return mod
 
     def __getattr__(self, attr):
+        if attr.startswith("__") and attr.endswith("__") and attr not in ("__version__", "__file__", "__path__"):
+            # introspection (hasattr(m, "__wrapped__"), doctest, pickle) must neither import nor fail to import
+            raise AttributeError(attr)
         return getattr(self._load(), attr)
 
     def __dir__(self):

@@ -10,7 +10,7 @@ import pytest
 
 import simsensors as ss
 from simsensors.studies.pepper.report import PUBLISHED, pattern_checks
-from simsensors.studies.pepper.study import (METHODS, METRICS, PEPPER_DISTANCES_M, Provider, StudyConfig,
+from simsensors.studies.pepper.study import (METHODS, METRICS, PEPPER_DISTANCES_M, Provider, PepperConfig,
                                              find_pepper_scenes, missing_requirements, read_csv, run_pepper_study,
                                              segment_board_depth)
 
@@ -49,7 +49,7 @@ class FixtureProvider(Provider):
         raise ValueError(sensor)
 
 
-CFG = StudyConfig(depth_sensor="fixture_pepper", mono_sensor="fixture_mono", distances_m=(1.0, 2.0),
+CFG = PepperConfig(depth_sensor="fixture_pepper", mono_sensor="fixture_mono", distances_m=(1.0, 2.0),
                   sweep_values={"r_m": (0.03,), "Tp": (0.5, 0.99)}, planarity_trials=2000)
 
 
@@ -103,13 +103,13 @@ def test_study_missing_sensor_or_scene_writes_nothing(tmp_path, capsys):
     assert missing_requirements(cfg, FixtureProvider(), cfg.distances_m) == [
         "scene(s) pepper_whiteboard_3.5m (from simsensors/scene/studies.py)"]
     # the real registry: the CLI path reports what is missing the same way
-    real = missing_requirements(StudyConfig(), Provider(), PEPPER_DISTANCES_M)
+    real = missing_requirements(PepperConfig(), Provider(), PEPPER_DISTANCES_M)
     sensors = ss.list_sensors()
     assert any("monocular" in m for m in real) == ("monocular" not in sensors)
     with pytest.raises(ValueError, match="segmentation"):
-        StudyConfig(segmentation="manual")
+        PepperConfig(segmentation="manual")
     with pytest.raises(ValueError, match="sweep_values"):
-        StudyConfig(sweep_values={"radius": (1,)})
+        PepperConfig(sweep_values={"radius": (1,)})
 
 
 def test_find_scenes_and_published_pattern_holds_for_the_paper():
@@ -140,7 +140,7 @@ def test_depth_segmentation_finds_the_board():
         segment_board_depth(np.full(board.shape, np.nan), K_FIX, (10, 10))
     # the study's depth segmentation gives the measures of the truth mask
     from simsensors.studies.pepper.study import measure_methods
-    cfg = StudyConfig(planarity_trials=2000)
+    cfg = PepperConfig(planarity_trials=2000)
     truth = measure_methods(pr["scene"], pr["depth_frame"], pr["mono_frame"], cfg, v2=v2)["metrics"]
     depth = measure_methods(pr["scene"], pr["depth_frame"], pr["mono_frame"],
                             dataclasses.replace(cfg, segmentation="depth"), v2=v2)["metrics"]
@@ -153,7 +153,7 @@ def test_real_quick_pepper_study(tmp_path):
     """``simsensors study pepper --quick`` end to end on the physical sensor models."""
     from simsensors.cli import main
 
-    missing = missing_requirements(StudyConfig(), Provider(), (1.0, 2.0, 3.5))
+    missing = missing_requirements(PepperConfig(), Provider(), (1.0, 2.0, 3.5))
     assert not missing, "; ".join(missing)   # the sensors and scenes ship with the package
     assert main(["study", "pepper", "--quick", "--out", str(tmp_path)]) == 0
     rows = read_csv(tmp_path / "results.csv")

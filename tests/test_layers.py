@@ -6,11 +6,11 @@ The contract itself lives in ``pyproject.toml`` (``[tool.importlinter]``) and is
 from __future__ import annotations
 
 import ast
+import pkgutil
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
-
-import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "simsensors"
@@ -57,9 +57,36 @@ def test_layer_contract_holds():
     """import-linter over the whole package (function-level imports included): scene < frame < metrology <
     fusion < render < sensors < dataset < studies < cli, base modules import no layer, only the renderer
     imports Mitsuba and Dr.Jit."""
-    importlinter_cli = pytest.importorskip("importlinter.cli", reason="import-linter is a test dependency")
-    rc = importlinter_cli.lint_imports(config_filename=str(ROOT / "pyproject.toml"), no_cache=True, no_logo=True)
+    import importlinter.cli  # a test dependency (the test extra): missing, this test fails rather than skips
+
+    rc = importlinter.cli.lint_imports(config_filename=str(ROOT / "pyproject.toml"), no_cache=True, no_logo=True)
     assert rc == 0, "a layer contract is broken: run `lint-imports` in the repository root for the import chain"
+
+
+def _contracts():
+    return tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]["contracts"]
+
+
+def test_every_module_of_the_package_is_under_a_contract():
+    """A new top-level module or package must be placed in a layer or among the base modules (and so under
+    the Mitsuba rule), or the contracts would not see it."""
+    layers = next(c for c in _contracts() if c["type"] == "layers")["layers"]
+    base = next(c for c in _contracts() if c["name"].startswith("Base modules"))["source_modules"]
+    mitsuba = next(c for c in _contracts() if "Mitsuba" in c["name"])["source_modules"]
+    top = sorted(f"simsensors.{m.name}" for m in pkgutil.iter_modules([str(PACKAGE)]))
+    unplaced = [m for m in top if m not in layers and m not in base]
+    assert not unplaced, f"modules in no layer and not a base module: {unplaced}"
+    unchecked = [m for m in layers + base if m != "simsensors.render" and m not in mitsuba]
+    assert not unchecked, f"outside the 'only the renderer imports Mitsuba' contract: {unchecked}"
+
+
+def test_modules_are_imported_by_name_only_in_the_registries():
+    """import-linter cannot see ``importlib.import_module`` (the sensor and integrator registries, the lazy
+    optional modules); nothing else may import that way, or it would slip past the contract."""
+    allowed = {"simsensors/sensors/__init__.py", "simsensors/render/integrators.py", "simsensors/_optional.py"}
+    found = {str(p.relative_to(ROOT)) for p in PACKAGE.rglob("*.py")
+             if "import_module(" in p.read_text(encoding="utf-8") or "__import__(" in p.read_text(encoding="utf-8")}
+    assert found <= allowed, f"imports by name outside the registries: {sorted(found - allowed)}"
 
 
 def test_function_level_imports_are_deferred_heavy_dependencies_with_a_reason():

@@ -17,7 +17,7 @@ from simsensors.sensors.base import (RULE_KEY, Rule, check_rules, count, field_r
                                      non_negative, one_of, percent, positive, rule_problems, unit_interval, vector)
 
 #: dataclasses of simsensors.sensors that hold no parameters: results and a filter's state across frames
-NOT_PARAMETERS = {"MatchResult", "TemporalFilter", "Rule"}
+NOT_PARAMETERS = {"SpeckleMatch", "MatchResult", "TemporalFilter", "Rule"}
 
 
 def _resolved(cls) -> dict:

@@ -10,7 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
+
+from .._optional import scipy_optimize
 
 __all__ = [
     "SphereFit",
@@ -208,7 +209,7 @@ def _sphere_geometric(points: np.ndarray, centre0: np.ndarray, radius0: float) -
         return np.hstack([-diff / dist[:, None], -np.ones((q.shape[0], 1))])
 
     x0 = np.array([0.0, 0.0, 0.0, radius0 / scale])
-    sol = least_squares(residual, x0, jac=jacobian, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    sol = scipy_optimize.least_squares(residual, x0, jac=jacobian, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
     if not sol.success or not np.all(np.isfinite(sol.x)):
         raise ValueError(f"least-squares sphere refinement did not converge (scipy status {sol.status}: "
                          f"{sol.message})")

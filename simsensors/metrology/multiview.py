@@ -55,7 +55,7 @@ from .registration import apply_transform, icp
 
 __all__ = [
     "PIPELINES",
-    "FusionResult",
+    "ScanResult",
     "ScanEvaluation",
     "primitives_mesh",
     "object_mesh",
@@ -220,7 +220,7 @@ def _voxel_thin(points: np.ndarray, voxel_m: float) -> np.ndarray:
 
 
 @dataclass
-class FusionResult:
+class ScanResult:
     """A fused scan.
 
     Attributes
@@ -263,7 +263,7 @@ def thesis_fusion(
     method: str = THESIS_ICP_METHOD,
     max_iter: int = 30,
     poses=None,
-) -> FusionResult:
+) -> ScanResult:
     """The thesis' fusion: frame-to-frame ICP without an initial guess, append only new points.
 
     Parameters
@@ -285,7 +285,7 @@ def thesis_fusion(
 
     Returns
     -------
-    FusionResult
+    ScanResult
         Points in the first frame's camera coordinates.
     """
     t0 = time.perf_counter()
@@ -349,7 +349,7 @@ def thesis_fusion(
                 moved = moved[~np.isfinite(d)]
             scan = np.vstack([scan, moved])
     fitness = np.asarray(fitness, dtype=np.float64)
-    return FusionResult("thesis", scan, np.asarray(poses), len(clouds), int(np.count_nonzero(fitness < LOW_FITNESS)),
+    return ScanResult("thesis", scan, np.asarray(poses), len(clouds), int(np.count_nonzero(fitness < LOW_FITNESS)),
                         fitness, time.perf_counter() - t0,
                         {"icp_voxel_m": icp_voxel_m, "max_corr_m": max_corr_m, "append_radius_m": append_radius_m,
                          "method": method})
@@ -411,7 +411,7 @@ def open3d_fusion(
     tsdf_voxel_m: float = TSDF_VOXEL_M,
     sdf_trunc_m: float | None = None,
     loop_steps=(5,),
-) -> FusionResult:
+) -> ScanResult:
     """Multiway registration (when ``poses`` is None) and TSDF integration of the ROI depth.
 
     Registration: each frame to the previous one (coarse-to-fine point-to-plane ICP from the identity),
@@ -435,7 +435,7 @@ def open3d_fusion(
 
     Returns
     -------
-    FusionResult
+    ScanResult
     """
     t0 = time.perf_counter()
     frames = list(frames)
@@ -461,7 +461,7 @@ def open3d_fusion(
         if p.shape[0]:
             roi_ref.append(apply_transform(T, p))
     if not roi_ref:
-        return FusionResult(pipeline, np.empty((0, 3)), poses, len(frames),
+        return ScanResult(pipeline, np.empty((0, 3)), poses, len(frames),
                             int(np.count_nonzero(fitness < LOW_FITNESS)), fitness, time.perf_counter() - t0,
                             {"note": "no ROI points"})
     allp = np.vstack(roi_ref)
@@ -487,7 +487,7 @@ def open3d_fusion(
             convert_rgb_to_intensity=False)
         vol.integrate(rgbd, intr, np.linalg.inv(T))
     pts = np.asarray(vol.extract_point_cloud().points, dtype=np.float64)
-    return FusionResult(pipeline, pts, poses, len(frames), int(np.count_nonzero(fitness < LOW_FITNESS)), fitness,
+    return ScanResult(pipeline, pts, poses, len(frames), int(np.count_nonzero(fitness < LOW_FITNESS)), fitness,
                         time.perf_counter() - t0,
                         {"icp_voxel_m": icp_voxel_m, "tsdf_voxel_m": voxel, "sdf_trunc_m": trunc,
                          "loop_steps": list(loop_steps)})

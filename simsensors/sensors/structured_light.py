@@ -87,7 +87,7 @@ from .base import (Sensor, at_least, check_image_size, check_rules, count, finit
                    non_negative, one_of, open_unit, positive, samples, seed_sequence, unit_interval, vector)
 
 __all__ = ["Xtion", "PepperXtion", "XtionParams", "CoverParams", "speckle_pattern", "reference_image",
-           "match_pattern", "MatchResult", "disparity_to_depth", "depth_to_disparity", "quantise_disparity",
+           "match_pattern", "SpeckleMatch", "disparity_to_depth", "depth_to_disparity", "quantise_disparity",
            "cover_displacement", "register_depth", "load_pepper_cover", "read_pepper_cover_file",
            "PEPPER_COVER_FILE"]
 
@@ -300,7 +300,7 @@ def quantise_disparity(disparity_px, steps: int = 8):
 # ---------------------------------------------------------------------------------------------------
 # matching
 @dataclass(eq=False)
-class MatchResult:
+class SpeckleMatch:
     """Output of :func:`match_pattern` on the IR grid.
 
     disparity_px : (H, W) float64, sub-pixel, quantised, NaN where the search found nothing usable
@@ -320,7 +320,7 @@ class MatchResult:
 
 
 def match_pattern(ir: np.ndarray, ref: np.ndarray, d_min: int, d_max: int, window_px: int = 9,
-                  subpixel_steps: int = 8, ref_margin_px: int = 0) -> MatchResult:
+                  subpixel_steps: int = 8, ref_margin_px: int = 0) -> SpeckleMatch:
     """Block correlation of the observed IR image against the reference along rows.
 
     For every pixel and integer shift ``d`` in ``[d_min, d_max]`` the zero-mean normalised
@@ -372,7 +372,7 @@ def match_pattern(ir: np.ndarray, ref: np.ndarray, d_min: int, d_max: int, windo
     no_ref[H - h:] = True
     d[no_ref] = np.nan
     at_limit = ((best_s <= d_min) | (best_s >= d_max)) & ~no_ref
-    return MatchResult(d, c0, second, best_s, no_ref, at_limit)
+    return SpeckleMatch(d, c0, second, best_s, no_ref, at_limit)
 
 
 def _match_strip(ir, ref, d_min, d_max, window_px, M):

@@ -6,6 +6,6 @@ fuses them (:mod:`simsensors.fusion`) and measures each method; :mod:`.report` w
 """
 from __future__ import annotations
 
-from .study import StudyConfig, run_pepper_study
+from .study import PepperConfig, run_pepper_study
 
-__all__ = ["StudyConfig", "run_pepper_study"]
+__all__ = ["PepperConfig", "run_pepper_study"]

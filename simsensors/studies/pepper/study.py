@@ -48,7 +48,7 @@ from ..common import study_output, write_csv, write_study_marker
 from .report import PUBLISHED, write_report
 
 __all__ = ["PEPPER_DISTANCES_M", "QUICK_DISTANCES_M", "METHODS", "METRICS", "RESULT_COLUMNS", "SWEEP",
-           "EXTRA_DEPTH_SENSORS", "StudyConfig", "Provider", "find_pepper_scenes", "missing_requirements",
+           "EXTRA_DEPTH_SENSORS", "PepperConfig", "Provider", "find_pepper_scenes", "missing_requirements",
            "board_target", "segment_board_depth", "measure_methods", "run_sweep", "run_pepper_study",
            "read_csv"]
 
@@ -70,7 +70,7 @@ PLANARITY_TRIALS = 60000  # random planes of the planarity measure (Pepper paper
 
 
 @dataclass(frozen=True)
-class StudyConfig:
+class PepperConfig:
     """Settings of the Pepper study.
 
     seed : capture and measurement seed.
@@ -153,7 +153,7 @@ def find_pepper_scenes(names) -> dict:
     return dict(sorted(out.items()))
 
 
-def missing_requirements(config: StudyConfig, provider: Provider, distances) -> list[str]:
+def missing_requirements(config: PepperConfig, provider: Provider, distances) -> list[str]:
     """What the study needs and this installation lacks (empty when it can run)."""
     missing = []
     sensors = set(provider.sensor_names())
@@ -281,7 +281,7 @@ def _metrics(points: np.ndarray, valid_share: float, plane_cam, rng, trials: int
     return out
 
 
-def measure_methods(scene, depth_frame, mono_frame, config: StudyConfig, *, mask=None, v2=None, v1=None) -> dict:
+def measure_methods(scene, depth_frame, mono_frame, config: PepperConfig, *, mask=None, v2=None, v1=None) -> dict:
     """Fuse one capture pair and measure the four methods on the board.
 
     Returns
@@ -327,7 +327,7 @@ def measure_methods(scene, depth_frame, mono_frame, config: StudyConfig, *, mask
     return {"metrics": metrics, "mask": mask, "v1": v1, "v2": v2, "info": info, "plane": plane}
 
 
-def run_sweep(pairs: dict, config: StudyConfig, sweep: dict = SWEEP, progress=None) -> list[dict]:
+def run_sweep(pairs: dict, config: PepperConfig, sweep: dict = SWEEP, progress=None) -> list[dict]:
     """One-at-a-time sweep of FusionV2's r, d and Tp on captured pairs.
 
     ``pairs`` maps distance -> dict(scene, depth_frame, mono_frame, v2 (the default fusion), mask, plane).
@@ -378,7 +378,7 @@ def read_csv(path) -> list[dict]:
 # --------------------------------------------------------------------------- entry point
 
 
-def run_pepper_study(out, quick: bool = False, *, config: StudyConfig | None = None,
+def run_pepper_study(out, quick: bool = False, *, config: PepperConfig | None = None,
                      provider: Provider | None = None, progress: bool = True) -> int:
     """Run the simulated Pepper study; write ``results.csv``, figures and ``report.html`` to ``out``.
 
@@ -392,7 +392,7 @@ def run_pepper_study(out, quick: bool = False, *, config: StudyConfig | None = N
         end.
     quick : bool
         Three distances, no sweep and no extra depth sensors.
-    config : StudyConfig, optional
+    config : PepperConfig, optional
     provider : Provider, optional
         Scenes and captures (default: the built-in scenes and sensors).
     progress : bool
@@ -405,7 +405,7 @@ def run_pepper_study(out, quick: bool = False, *, config: StudyConfig | None = N
     """
 
     t_start = time.perf_counter()
-    config = config or StudyConfig()
+    config = config or PepperConfig()
     if quick:
         config = dataclasses.replace(config, sweep=False, extra_inputs=False,
                                      distances_m=config.distances_m or QUICK_DISTANCES_M)
@@ -425,7 +425,7 @@ def run_pepper_study(out, quick: bool = False, *, config: StudyConfig | None = N
         return _run_pepper_study(out, quick, config, provider, distances, say, t_start)
 
 
-def _run_pepper_study(out: Path, quick: bool, config: StudyConfig, provider: Provider, distances: tuple, say,
+def _run_pepper_study(out: Path, quick: bool, config: PepperConfig, provider: Provider, distances: tuple, say,
                       t_start: float) -> int:
     """:func:`run_pepper_study` in its locked output folder."""
     names = find_pepper_scenes(provider.scene_names())

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..common import finite as _finite  # the one test for a finite number (reports use it too)
 from .plan import read_results
 
 
@@ -90,10 +91,6 @@ POCKET_DEPTH_BAND = (0.5, 1.5)  # a pocket is separated when its measured depth 
 
 
 DIST_METRIC = "E_d_vs_truth"  # the sensor's own distance error (see the module docstring)
-
-
-def _finite(v) -> bool:
-    return v is not None and isinstance(v, (int, float)) and math.isfinite(v)
 
 
 class Results:
