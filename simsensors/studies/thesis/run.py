@@ -66,7 +66,6 @@ def run_unit(unit: Unit, config: StudyConfig, parts_dir) -> dict:
     dict
         ``{"key", "status" ("ok" | "skipped" | "error"), "reason", "elapsed_s", "n_rows"}``.
     """
-
     parts_dir = Path(parts_dir)
     t0 = time.perf_counter()
     c0 = time.process_time()
@@ -108,8 +107,8 @@ def run_unit(unit: Unit, config: StudyConfig, parts_dir) -> dict:
     part["cpu_s"] = time.process_time() - c0 + pre_cpu
     try:
         _write_part(parts_dir, unit, part, figdata)
-    except OSError as e:
-        part.update(status="error", reason=f"could not write the part file: {e}")
+    except (OSError, TypeError, ValueError) as e:    # TypeError / ValueError: a value JSON cannot hold (a bug)
+        part.update(status="error", reason=f"could not write the part file: {type(e).__name__}: {e}")
     return {"key": unit.key, "status": part["status"], "reason": part["reason"], "elapsed_s": part["elapsed_s"],
             "n_rows": len(part["rows"])}
 
