@@ -146,7 +146,8 @@ from .base import (Sensor, at_least, check_rules, count, finite, fov, image_side
                    open_unit, percent, positive, samples, unit_interval, vector)
 from .imager import ImagerModel
 from .stereo import MatcherParams, StereoSensor, disparity_to_depth
-from .stereo_core import MatchResult, _lr_consistent, _zncc, census_transform, match, sgm_disparities
+from .stereo_core import (MatchResult, _lr_consistent, _zncc, census_transform, match, median_disparity,
+                          sgm_disparities)
 
 __all__ = ["OakDLite", "OakDLiteParams", "PRESETS", "oak_match", "census_mean", "penalty_tables"]
 
@@ -412,12 +413,7 @@ def oak_match(left8, right8, mp, adaptive: bool = True, mean_census: bool = True
     q = float(1 << mp.subpixel_bits)
     dl = np.round(dl * q) / q
     if mp.median_kernel and mp.median_kernel > 1:
-        dz = np.nan_to_num(dl, nan=0.0).astype(np.float32)
-        if mp.median_kernel <= 5:
-            med = cv2.medianBlur(dz, mp.median_kernel)
-        else:
-            from scipy import ndimage            # deferred: scipy.ndimage is heavy, only for a 7 x 7 median
-            med = ndimage.median_filter(dz, size=mp.median_kernel, mode="nearest")
+        med = median_disparity(dl, mp.median_kernel)
         reason[np.isfinite(dl) & (med <= 0)] |= int(Invalid.FILTERED)
         dl = np.where(med > 0, np.round(med * q) / q, np.nan)
     reason[np.isfinite(dl)] = 0

@@ -22,12 +22,13 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
+from .._optional import scipy_ndimage
 from ..frame import Invalid
 
 if TYPE_CHECKING:                                # the settings live with the stereo camera's parameters
     from .stereo import MatcherParams
 
-__all__ = ["MatchResult", "match", "census_transform", "sgm_disparities", "assign_reasons"]
+__all__ = ["MatchResult", "match", "census_transform", "sgm_disparities", "assign_reasons", "median_disparity"]
 
 
 @dataclass(eq=False)
@@ -234,6 +235,16 @@ def _lr_consistent(dl, dr, tol):
         return ok & np.isfinite(drs) & (np.abs(dl - drs) <= tol)
 
 
+def median_disparity(disparity_px: np.ndarray, kernel: int) -> np.ndarray:
+    """The devices' median post-filter of a disparity map: invalid (NaN) pixels count as 0, so the median of a
+    pixel next to holes is pulled down (and may become invalid, <= 0); OpenCV's median up to 5 x 5, SciPy's
+    (edges repeated) beyond. Returns float32, 0 or less where the median is invalid."""
+    dz = np.nan_to_num(disparity_px, nan=0.0).astype(np.float32)
+    if kernel <= 5:
+        return cv2.medianBlur(dz, kernel)
+    return scipy_ndimage.median_filter(dz, size=kernel, mode="nearest")
+
+
 def match(left8: np.ndarray, right8: np.ndarray, p: MatcherParams) -> MatchResult:
     """Match a rectified 8-bit pair; the left image is the reference.
 
@@ -319,12 +330,7 @@ def match(left8: np.ndarray, right8: np.ndarray, p: MatcherParams) -> MatchResul
         reason[removed] |= int(Invalid.FILTERED)
         dl[removed] = np.nan
     if p.median_kernel and p.median_kernel > 1:
-        dz = np.nan_to_num(dl, nan=0.0).astype(np.float32)
-        if p.median_kernel <= 5:
-            med = cv2.medianBlur(dz, p.median_kernel)
-        else:
-            from scipy import ndimage            # deferred: scipy.ndimage is heavy, only for a 7 x 7 median
-            med = ndimage.median_filter(dz, size=p.median_kernel, mode="nearest")
+        med = median_disparity(dl, p.median_kernel)
         newly_invalid = np.isfinite(dl) & (med <= 0)
         reason[newly_invalid] |= int(Invalid.FILTERED)
         filled = ~np.isfinite(dl) & (med > 0)
