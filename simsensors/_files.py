@@ -47,15 +47,19 @@ def atomic_write_text(path: Path, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def json_default(o):
-    """``json.dumps(..., default=json_default)``: NumPy arrays as lists, NumPy scalars as Python numbers, paths
-    as strings; anything else is a ``TypeError`` (a value nobody meant to write is a bug, not a string)."""
+def json_default(o, *, as_text: bool = False):
+    """The one ``json.dumps(..., default=...)`` hook of the package: NumPy arrays as lists, NumPy scalars as
+    Python numbers, paths as strings. Anything else is a ``TypeError`` (a value nobody meant to write is a bug,
+    not a string), unless ``as_text``: then its ``str()`` (for descriptive records such as a resolved scene,
+    ``functools.partial(json_default, as_text=True)``)."""
     if isinstance(o, np.ndarray):
         return o.tolist()
     if isinstance(o, (np.floating, np.integer, np.bool_)):
         return o.item()
     if isinstance(o, os.PathLike):
         return os.fspath(o)
+    if as_text:
+        return str(o)
     raise TypeError(f"not JSON-serialisable: {type(o).__name__}")
 
 

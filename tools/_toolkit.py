@@ -8,10 +8,13 @@ exists and is not recorded as its own.
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import json
 import os
 from pathlib import Path
+
+from simsensors._files import json_default
 
 MANIFEST = ".tools_manifest.json"
 
@@ -61,7 +64,8 @@ class OutDir:
         return self._commit(name, text.encode("utf-8"))
 
     def write_json(self, name: str, obj) -> Path:
-        return self.write_text(name, json.dumps(obj, indent=1, default=_json_value) + "\n")
+        text = json.dumps(obj, indent=1, default=functools.partial(json_default, as_text=True))
+        return self.write_text(name, text + "\n")
 
     def write_csv(self, name: str, rows: list[dict], fields: list[str] | None = None) -> Path:
         fields = fields or (list(rows[0]) if rows else [])
@@ -77,13 +81,6 @@ class OutDir:
         if not ok:
             raise RuntimeError(f"could not encode {name}")
         return self._commit(name, buf.tobytes())
-
-
-def _json_value(v):
-    try:
-        return float(v)
-    except (TypeError, ValueError):
-        return str(v)
 
 
 def set_threads(n: int) -> None:

@@ -37,6 +37,7 @@ non-finite number (e.g. the ideal sensor's ``max_range_m = inf``) is written as 
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import io
 import json
@@ -49,7 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._files import (OutputError, OutputLock, interrupts_deferred, missing_dirs, read_json_object,
+from .._files import (OutputError, OutputLock, interrupts_deferred, json_default, missing_dirs, read_json_object,
                       visible_entries)
 from .._optional import cv2
 from ..frame import Frame, Truth
@@ -90,20 +91,12 @@ def _strict(obj):
 def _json_dump(obj, path: Path) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     try:
-        tmp.write_text(json.dumps(_strict(json.loads(json.dumps(obj, default=_json_default))), indent=1,
+        tmp.write_text(json.dumps(_strict(json.loads(json.dumps(obj, default=json_default))), indent=1,
                                   sort_keys=False, allow_nan=False), encoding="utf-8")
         tmp.replace(path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-
-
-def _json_default(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    raise TypeError(f"not JSON-serialisable: {type(o).__name__}")
 
 
 def depth_to_png16(depth_m: np.ndarray, scale_m: float = DEPTH_SCALE_M) -> np.ndarray:
@@ -168,8 +161,7 @@ def write_frame(frame: Frame, frame_dir: Path, index: int) -> None:
 
 def _plain(obj):
     """``obj`` as the plain, strict JSON values it is written as (see :func:`_strict`)."""
-    return _strict(json.loads(json.dumps(obj, default=lambda o: _json_default(o) if isinstance(
-        o, (np.ndarray, np.floating, np.integer)) else str(o))))
+    return _strict(json.loads(json.dumps(obj, default=functools.partial(json_default, as_text=True))))
 
 
 _FRAME_NAME = re.compile(r"\d{6}")
