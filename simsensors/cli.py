@@ -25,6 +25,7 @@ from ._files import (OutputError, OutputLock, atomic_write_text, interrupts_defe
 from .dataset import DatasetError, write_dataset
 from .dataset.io import DEPTH_SCALE_M, _imwrite16, depth_to_png16
 from .metrology.fits import fit_plane_lsq, fit_sphere_lsq
+from .provenance import code_fingerprint, package_version
 from .scene import SceneError, list_scenes, load_scene
 from .sensors import list_sensors, make_sensor, sensor_class, sensor_status
 from .studies.common import check_study_out
@@ -420,6 +421,8 @@ def cmd_compare(a) -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="simsensors", description="Physically rendered depth-camera simulator")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
+    p.add_argument("--version", action="version",
+                   version=f"simsensors {package_version()} (code fingerprint {code_fingerprint()})")
     sub = p.add_subparsers(dest="cmd", required=True)
     # ``--debug`` also after the sub-command (where the error message's hint puts it)
     dbg = argparse.ArgumentParser(add_help=False)
@@ -513,6 +516,11 @@ def main(argv=None) -> int:
     except (UsageError, OutputError) as e:
         print(f"simsensors: error: {e}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # the reader went away (`simsensors scenes | head`): stop quietly, as a pipe-closed Unix tool does
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())        # so the interpreter's final flush does not raise again
+        return 128 + signal.SIGPIPE
     except KeyboardInterrupt as e:
         signum = int(getattr(e, "signum", signal.SIGINT))
         print(f"simsensors: interrupted ({signal.Signals(signum).name})", file=sys.stderr)

@@ -7,6 +7,7 @@ leaves it out and :func:`sensor_status` says why.
 """
 from __future__ import annotations
 
+import difflib
 import importlib
 
 from .base import Sensor
@@ -83,7 +84,9 @@ def sensor_class(name: str) -> type:
     """The :class:`Sensor` subclass registered as ``name``. Raises ValueError for a name nobody registered and
     :class:`SensorUnavailableError` (chained to the import error) for one whose module cannot be loaded."""
     if name not in _REGISTRY:
-        raise ValueError(f"unknown sensor {name!r}; available: {', '.join(list_sensors())}")
+        close = difflib.get_close_matches(str(name), list(_REGISTRY), n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise ValueError(f"unknown sensor {name!r}{hint}; available: {', '.join(list_sensors())}")
     return _load(name)
 
 
