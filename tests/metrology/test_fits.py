@@ -110,14 +110,16 @@ def test_sphere_bad_inputs(points, match):
 
 
 def test_sphere_refinement_that_does_not_converge_is_an_error(monkeypatch):
+    import types
+
     import simsensors.metrology.fits as F
-    real = F.least_squares
+    real = F.scipy_optimize.least_squares
 
     def stopped(*a, **k):
         sol = real(*a, **k)
         sol.success, sol.status, sol.message = False, 0, "The maximum number of function evaluations is exceeded."
         return sol
-    monkeypatch.setattr(F, "least_squares", stopped)
+    monkeypatch.setattr(F, "scipy_optimize", types.SimpleNamespace(least_squares=stopped))
     with pytest.raises(ValueError, match="did not converge.*status 0"):
         fit_sphere_lsq(cap_points(np.random.default_rng(0), 50))
 
