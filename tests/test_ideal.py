@@ -1,3 +1,5 @@
+import math
+
 import numpy as np
 import pytest
 
@@ -34,10 +36,13 @@ def test_parameter_of_the_wrong_type_is_refused_by_every_sensor():
             with pytest.raises(ValueError, match=f"{name}.*wrong type.*{f.name}="):
                 ss.make_sensor(name, **{f.name: wrong})
             checked += 1
-        # the right types still pass (an int where a float is expected too)
-        floats = [f.name for f in dataclasses.fields(cls.Params) if type(f.default) is float]
+        # the right types still pass (an int where a float is expected too: the default's own value as an int, so
+        # the configuration stays one the sensor accepts)
+        floats = [f for f in dataclasses.fields(cls.Params)
+                  if type(f.default) is float and math.isfinite(f.default) and f.default == int(f.default)
+                  and f.default != 0]
         if floats:
-            ss.make_sensor(name, **{floats[0]: 1})
+            ss.make_sensor(name, **{floats[0].name: int(floats[0].default)})
     assert checked > 50
     # None where the annotation allows it (``fx: float | None``: intrinsics from the field of view)
     assert ss.make_sensor("pepper_xtion", fx=None, fy=None, cx=None, cy=None).params.fx is None
