@@ -370,3 +370,43 @@ def test_the_limits_are_what_the_readme_states():
     assert mesh_files.MAX_MESH_FILE_BYTES == 256 * 2 ** 20 and MAX_COORDINATE_M == 1e5
     for words in ("16384 px", "64 MP", "1024 samples per pixel", "256 MiB", "1e5 m"):
         assert words in text, words
+
+
+# ---------------------------------------------------------------------------------------------------
+# what the fuzz sweep (tests/test_fuzz_inputs.py) found: each failed after rendering (exit 1, a crash or a kill for
+# memory) and is now refused when the sensor is made or before it renders
+
+
+@pytest.mark.parametrize("sensor, params, words", [
+    ("pepper_xtion", {"cover": "4"}, "cover=4 (int; expected a table of CoverParams fields or null)"),
+    ("basler_tof", {"denoise_radius_px": "[]"}, "denoise_radius_px=[] (list; expected an integer or null"),
+    ("basler_tof", {"denoise_radius_px": "3.4e16"}, "denoise_radius_px"),
+    ("basler_tof", {"indirect_fraction": "0.0"}, "indirect_fraction=0.0 (must lie in (0, 1])"),
+    ("basler_tof", {"led_offset_x_m": "-4e283"}, "metres within +-100000"),
+    ("basler_tof", {"spatial_sigma_k": "1e300"}, "spatial_sigma_k"),
+    ("d415", {"speckle_grain_px": "0.0"}, "speckle_grain_px=0.0"),
+    ("d415", {"dot_fwhm_deg": "2953"}, "dot_fwhm_deg=2953 (must lie in (0, 1] deg)"),
+    ("d415", {"dot_pitch_deg": "1e-6"}, "the dot pitch must span at least one bitmap texel"),
+    ("d415", {"dot_pitch_deg": "2.6e277"}, "the dot pitch must span"),
+    ("d415", {"projector_fov_y_deg": "1e-228"}, "its projector pattern (projector_fov_x_deg x pattern_px_per_deg "
+                                                "texels wide) would be 2680 x 0 px, with no pixel"),
+    ("d415", {"temporal_frames": "1000000"}, "temporal_frames=1000000 (a number of passes: must lie in [1, 1000])"),
+    ("oak_d_lite", {"p1": "125000000.0"}, "does not fit the int16 path costs"),
+    ("monocular", {"log_scale_mean": "706028621"}, "log_scale_mean=706028621"),
+    ("monocular", {"lowfreq_corr_px": "0.0"}, "lowfreq_corr_px=0.0"),
+    ("monocular", {"output_size": "[16000, 12000]"}, "its network output grid (output_size) would be 16000 x 12000 px"),
+    ("xtion", {"fx": "52.5", "fy": "525000000.0", "cx": "31.5", "cy": "23.5"}, "needs square pixels"),
+    ("xtion", {"window_px": "900001"}, "window_px=900001"),
+    ("ideal", {"width": "1" + "0" * 400}, "width is an integer of 401 digits"),
+])
+def test_what_the_fuzz_found_is_refused_before_rendering(sensor, params, words, capsys, tmp_path):
+    args = [a for k, v in params.items() for a in ("--param", f"{k}={v}")]
+    assert_refused(capsys, "board_demo", tmp_path, *args, words=words, sensor=sensor)
+
+
+def test_a_toml_integer_beyond_any_float_is_refused(tmp_path, capsys):
+    p = tmp_path / "big.toml"
+    p.write_text('name = "b"\n[[objects]]\nkind = "sphere"\nradius_m = 0.1\nposition_m = [0, 0, 1' + "0" * 400 + "]\n")
+    with pytest.raises(SceneError, match=r"field 'position_m': expected a list of 3 numbers, got \[0, 0, 1000"):
+        ss.load_scene(p)
+    assert_refused(capsys, p, tmp_path, *TINY, words="expected a list of 3 numbers")

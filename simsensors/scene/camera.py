@@ -30,6 +30,8 @@ def image_size_problem(width, height) -> str | None:
     """Why an image of ``width`` x ``height`` pixels is too large to render (:data:`MAX_IMAGE_SIDE_PX` a side,
     :data:`MAX_IMAGE_PIXELS` in all), or None."""
     w, h = int(width), int(height)
+    if min(w, h) < 1:
+        return f"{w} x {h} px, with no pixel"
     if max(w, h) > MAX_IMAGE_SIDE_PX:
         return f"{w} x {h} px, a side above the {MAX_IMAGE_SIDE_PX} px an image may have"
     if w * h > MAX_IMAGE_PIXELS:

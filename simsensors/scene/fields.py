@@ -22,6 +22,22 @@ MIN_LENGTH_M = 1e-6
 REQUIRED = object()
 
 
+def _finite_number(x) -> bool:
+    """A finite int or float (not a bool); an integer beyond any float (TOML allows 10**400) is not one."""
+    if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.integer, np.floating)):
+        return False
+    try:
+        return math.isfinite(x)
+    except OverflowError:
+        return False
+
+
+def _short(v) -> str:
+    """``repr(v)``, at most 200 characters (a 400-digit integer, a long list)."""
+    r = repr(v)
+    return r if len(r) <= 200 else r[:197] + "..."
+
+
 class Table:
     """Wraps one TOML table; call the typed getters, then :meth:`done` to reject unknown keys."""
 
@@ -53,9 +69,8 @@ class Table:
         v, present = self._get(name, default)
         if not present:
             return v
-        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)) \
-                or not math.isfinite(v):
-            raise self.error(f"expected a number, got {v!r}", name)
+        if not _finite_number(v):
+            raise self.error(f"expected a number, got {_short(v)}", name)
         v = float(v)
         if positive and v <= 0:
             raise self.error(f"expected a positive number, got {v!r}", name)
@@ -71,10 +86,10 @@ class Table:
         if not present:
             return v
         if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
-            raise self.error(f"expected an integer, got {v!r}", name)
+            raise self.error(f"expected an integer, got {_short(v)}", name)
         v = int(v)
         if lo is not None and v < lo or hi is not None and v > hi:
-            raise self.error(f"expected an integer in [{lo}, {hi}], got {v!r}", name)
+            raise self.error(f"expected an integer in [{lo}, {hi}], got {_short(v)}", name)
         return v
 
     def vector(self, name: str, n: int = 3, default=REQUIRED, *, positive=False) -> tuple:
@@ -87,9 +102,8 @@ class Table:
             raise self.error(f"expected a list of {n} numbers, got {v!r}", name)
         out = []
         for x in v:
-            if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.integer, np.floating)) \
-                    or not math.isfinite(x):
-                raise self.error(f"expected a list of {n} numbers, got {v!r}", name)
+            if not _finite_number(x):
+                raise self.error(f"expected a list of {n} numbers, got {_short(v)}", name)
             if positive and x <= 0:
                 raise self.error(f"expected {n} positive numbers, got {v!r}", name)
             out.append(float(x))

@@ -31,7 +31,7 @@ from typing import ClassVar
 import numpy as np
 
 from ..frame import Frame
-from ..geometry import camera_pose_problem, rigid_transform_problem
+from ..geometry import MAX_COORDINATE_M, camera_pose_problem, rigid_transform_problem
 from ..render import render
 from ..render.request import TRUTH_CHANNELS, RenderRequest
 from ..scene.camera import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE_PX, image_size_problem
@@ -40,7 +40,8 @@ from ..scene.scene import Scene
 
 __all__ = ["Sensor", "seed_sequence", "check_seed", "Rule", "RULE_KEY", "rule", "finite", "positive", "non_negative",
            "at_least", "count", "in_range", "unit_interval", "open_unit", "percent", "fov", "one_of", "vector",
-           "image_side", "samples", "field_rules", "rule_problems", "check_rules", "check_image_size",
+           "image_side", "samples", "pixels", "iterations", "MAX_ITERATIONS", "field_rules", "rule_problems",
+           "check_rules", "check_image_size",
            "MAX_IMAGE_SIDE_PX", "MAX_IMAGE_PIXELS", "MAX_SPP", "available_memory_bytes"]
 
 
@@ -68,17 +69,50 @@ def _allows_none(Params, f) -> bool:
     return type(None) in typing.get_args(hint) or hint is type(None)
 
 
+def _nested_dataclass(Params, f) -> type | None:
+    """The dataclass a field of ``Params`` holds (``cover: CoverParams | None``), or None."""
+    if dataclasses.is_dataclass(f.default):
+        return type(f.default)
+    try:
+        hint = typing.get_type_hints(Params).get(f.name)
+    except Exception:  # noqa: BLE001 - an unresolvable annotation: no nested dataclass to name
+        return None
+    found = [a for a in (typing.get_args(hint) or (hint,)) if isinstance(a, type) and dataclasses.is_dataclass(a)]
+    return found[0] if found else None
+
+
+def _hint_example(Params, f):
+    """A value of the plain type a ``X | None`` field holds besides None (``int | None`` -> 0), or None."""
+    try:
+        hint = typing.get_type_hints(Params).get(f.name)
+    except Exception:  # noqa: BLE001 - an unresolvable annotation: nothing to go by
+        return None
+    for a in typing.get_args(hint) or (hint,):
+        if a in (bool, int, float, str):
+            return a()
+    return None
+
+
 def _check_param_types(sensor: str, Params, params: dict) -> None:
     """Refuse a user override whose type cannot be the field's: the field's default decides (a bool field
-    takes only a bool, an int field an integer, a float field a number, a str field a string). Without it,
-    ``hole_filling="false"`` was a truthy string and silently left the filter on."""
+    takes only a bool, an int field an integer, a float field a number, a str field a string, a nested settings
+    dataclass a table of its fields); a field whose default is None goes by its annotation (``int | None``: an
+    integer or null). Without it, ``hole_filling="false"`` was a truthy string and silently left the filter on,
+    and ``cover=4`` or ``denoise_radius_px=[]`` failed only after rendering."""
     bad = []
     for f in dataclasses.fields(Params):
-        if f.name not in params or f.default is dataclasses.MISSING:
+        if f.name not in params:
             continue
-        v, d = params[f.name], f.default
+        if f.default is not dataclasses.MISSING:
+            default = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            default = f.default_factory()
+        else:
+            continue
+        v = params[f.name]
         if v is None and _allows_none(Params, f):
             continue  # e.g. ``fx: float | None``: None falls back to the field of view
+        d = _hint_example(Params, f) if default is None else default
         if isinstance(d, bool):
             ok = isinstance(v, (bool, np.bool_))
             want = "true or false"
@@ -94,10 +128,16 @@ def _check_param_types(sensor: str, Params, params: dict) -> None:
         elif isinstance(d, tuple):
             ok = isinstance(v, (tuple, list, np.ndarray))
             want = f"a list of {len(d)}"
+        elif _nested_dataclass(Params, f) is not None:
+            cls = _nested_dataclass(Params, f)     # a nested settings block: a table of its fields, or null
+            ok = isinstance(v, (dict, cls))
+            want = f"a table of {cls.__name__} fields"
         else:
-            continue  # None, dataclasses: the Params' own checks decide (tuples' contents: their Rule)
+            continue  # the Params' own checks decide (tuples' contents: their Rule)
         if not ok:
-            bad.append(f"{f.name}={v!r} ({type(v).__name__}; expected {want}, like the default {d!r})")
+            want += " or null" if _allows_none(Params, f) else ""
+            like = "" if dataclasses.is_dataclass(default) else f", like the default {default!r}"
+            bad.append(f"{f.name}={v!r} ({type(v).__name__}; expected {want}{like})")
     if bad:
         raise ValueError(f"sensor {sensor!r}: parameter(s) of the wrong type: {'; '.join(bad)}")
 
@@ -184,7 +224,10 @@ class Rule:
             return self._vector_problem(name, value, default)
         if value is None or not _is_number(value):
             return None
-        x = float(value)
+        try:
+            x = float(value)
+        except OverflowError:                      # an integer beyond any float
+            return f"{name} is an integer of {len(str(abs(int(value))))} digits ({self.text()})"
         if math.isnan(x):
             return f"{name} is NaN ({self.text()})"
         if math.isinf(x) and not (self.inf_ok and x > 0):
@@ -198,7 +241,10 @@ class Rule:
         if (not isinstance(value, (tuple, list, np.ndarray)) or len(value) != self.size
                 or not all(_is_number(x) for x in value)):
             return f"{name}={value!r} (expected {self.size} numbers{like})"
-        xs = [float(x) for x in value]
+        try:
+            xs = [float(x) for x in value]
+        except OverflowError:
+            return f"{name} holds an integer beyond any float ({self.text()})"
         if not all(math.isfinite(x) for x in xs):
             return f"{name}={value!r} (must be finite)"
         if not all(self.inside(x) for x in xs):
@@ -282,6 +328,26 @@ def vector(size: int, default=dataclasses.MISSING, *, positive: bool = False, **
 MAX_SPP = 1024
 
 
+#: the most passes of a filter or refinement, or frames fed to a filter, a parameter may ask for: each is a pass
+#: over the image (a thousand are hundreds of seconds at VGA); the filters converge within a few (librealsense's
+#: spatial filter offers 1-5 iterations)
+MAX_ITERATIONS = 1000
+
+
+def pixels(default=dataclasses.MISSING, **kw) -> dataclasses.Field:
+    """A length in pixels (a filter's radius or window, a blur's sigma, a grain size): [0,
+    :data:`MAX_IMAGE_SIDE_PX`]; a filter beyond the largest image's side means nothing, and OpenCV's filters
+    allocate their kernels by it (a radius of 1e16 px was killed for memory)."""
+    kw.setdefault("lo", 0.0)
+    return rule(default, hi=float(MAX_IMAGE_SIDE_PX), unit="px", **kw)
+
+
+def iterations(default=dataclasses.MISSING, lo: int = 0, **kw) -> dataclasses.Field:
+    """A number of passes (filter iterations, refinement steps, frames fed to a filter): [``lo``,
+    :data:`MAX_ITERATIONS`]."""
+    return in_range(lo, MAX_ITERATIONS, default, what="a number of passes", **kw)
+
+
 def image_side(default=dataclasses.MISSING, **kw) -> dataclasses.Field:
     """An image width or height: [1, :data:`MAX_IMAGE_SIDE_PX`] px (the pixel count is checked by the sensor)."""
     return in_range(1, MAX_IMAGE_SIDE_PX, default, what="an image side", unit="px", **kw)
@@ -307,18 +373,32 @@ def field_rules(cls: type) -> tuple:
     return tuple((f, f.metadata.get(RULE_KEY)) for f in dataclasses.fields(cls))
 
 
+def _metres_problem(name: str, value, r: Rule) -> str | None:
+    """A ``*_m`` value (or vector) beyond the coordinate cap, for a value that passed its rule."""
+    if not name.endswith("_m") or r.inf_ok or isinstance(value, (bool, np.bool_, str)) or value is None:
+        return None
+    xs = list(value) if isinstance(value, (tuple, list, np.ndarray)) else [value]
+    if all(_is_number(x) for x in xs) and any(abs(float(x)) > MAX_COORDINATE_M for x in xs):
+        return (f"{name}={value!r} (metres within +-{MAX_COORDINATE_M:g}, the coordinates the renderer holds in "
+                f"float32)")
+    return None
+
+
 def rule_problems(cls: type, values: dict) -> list[str]:
     """What is wrong with ``values`` (field name -> value; names that are no field of ``cls`` or are absent
     are skipped) by the rules the fields of ``cls`` declare: one message per field that breaks its rule
     (naming the field, the value and the rule), then, if there was none, one per broken order between two
     fields (``below`` / ``at_most``). A numeric field without a declared rule is held to ``Rule()`` (a
-    finite number). The one parameter checker of the package."""
+    finite number). A length in metres (a field named ``*_m``, as in scene files) also stays within the
+    renderer's coordinate cap, +-:data:`~simsensors.geometry.MAX_COORDINATE_M` (an LED offset of 1e283 m gave
+    non-finite weights after rendering), unless its rule admits infinity (no limit). The one parameter
+    checker of the package."""
     bad, order = [], []
     for f, r in field_rules(cls):
         if f.name not in values:
             continue
         r = r if r is not None else Rule()
-        why = r.problem(f.name, values[f.name], f.default)
+        why = r.problem(f.name, values[f.name], f.default) or _metres_problem(f.name, values[f.name], r)
         if why:
             bad.append(why)
         for other, equal_ok in ((r.below, False), (r.at_most, True)):
@@ -631,6 +711,11 @@ class Sensor:
             if _draws_samples(im) and int(im.spp) > MAX_SPP:
                 raise ValueError(f"sensor {self.name!r}: its {im.name!r} image would take {im.spp} samples per "
                                  f"pixel, more than the {MAX_SPP} an image may take")
+            K = im.intrinsics
+            if _draws_samples(im) and abs(K.fx - K.fy) > 1e-6 * K.fx:
+                # the renderer's perspective camera has square pixels (mitsuba_backend._sensor)
+                raise ValueError(f"sensor {self.name!r}: its {im.name!r} image needs square pixels to be rendered "
+                                 f"(fx == fy), got fx={K.fx:g}, fy={K.fy:g}")
         for e in request.emitters:
             if hasattr(e, "pattern"):
                 h, w = np.asarray(e.pattern).shape[:2]

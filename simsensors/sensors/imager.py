@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .base import check_rules, in_range, non_negative, positive
+from .base import check_rules, in_range, non_negative, pixels, positive
 
 __all__ = ["ImagerModel", "auto_exposure_us", "laser_speckle", "expose", "to_8bit"]
 
@@ -35,7 +35,7 @@ class ImagerModel:
     read_noise_e: float = non_negative()
     adc_bits: int = in_range(1, 16)
     unity_gain: float = positive(1.0)
-    psf_sigma_px: float = non_negative(0.0)
+    psf_sigma_px: float = pixels(0.0)
 
     def __post_init__(self):
         check_rules(self)

@@ -61,8 +61,8 @@ from ..depth_scores import depth_metrics
 from ..frame import Frame, Truth
 from ..render.request import Imager, RenderRequest
 from ..scene.camera import Intrinsics
-from .base import (Sensor, check_rules, finite, image_side, non_negative, positive, samples, seed_sequence,
-                   unit_interval, vector)
+from .base import (Sensor, check_image_size, check_rules, finite, image_side, in_range, non_negative, pixels, positive,
+                   samples, seed_sequence, unit_interval, vector)
 
 __all__ = ["Monocular", "MonocularParams", "CALIBRATION", "nyu_like_metrics", "load_tiny_model",
            "save_tiny_model", "TinyModel", "OnnxModel", "load_model"]
@@ -93,18 +93,19 @@ class MonocularParams:
     cx: float = finite(319.5)
     cy: float = finite(239.5)
     rgb_spp: int = samples(8)            # colour render samples per pixel (path tracer; only texture copy uses it)
-    output_size: tuple = vector(2, (160, 120), lo=2)  # network output grid (W, H); see CALIBRATION
-    trail_length_px: float = non_negative(14.0)  # decay length of the trailing artefact at 640 px (estimate)
+    output_size: tuple = vector(2, (160, 120), lo=2, hi=16384)  # network output grid (W, H); see CALIBRATION
+    trail_length_px: float = pixels(14.0)        # decay length of the trailing artefact at 640 px (estimate)
     trail_strength: float = unit_interval(0.5)  # share of the foreground depth at the edge (estimate)
     edge_rel: float = non_negative(0.08)  # relative depth step that counts as an occluding edge (estimate)
     lowfreq_sigma: float = non_negative(0.022)  # relative std of the smooth error field (CALIBRATION)
     # its correlation length at 640 px (estimate: a few network output cells)
-    lowfreq_corr_px: float = non_negative(48.0)
+    lowfreq_corr_px: float = pixels(48.0, lo_open=True)
     texture_gain: float = non_negative(0.01)  # relative depth change per unit high-pass contrast (estimate)
-    scale_compression: float = finite(0.52)  # gamma (CALIBRATION)
+    # gamma, mu and sigma are bounded so that the scale exp(log s) stays a float (mu = 7e8 overflowed)
+    scale_compression: float = in_range(-10, 10, 0.52)  # gamma (CALIBRATION)
     scale_prior_depth_m: float = positive(2.1)  # D_prior (CALIBRATION)
-    log_scale_mean: float = finite(0.0)  # mu: systematic log-scale error (0: none beyond the compression)
-    log_scale_sigma: float = non_negative(0.07)  # sigma (CALIBRATION)
+    log_scale_mean: float = in_range(-50, 50, 0.0)  # mu: systematic log-scale error (0: none beyond the compression)
+    log_scale_sigma: float = in_range(0, 5, 0.07)  # sigma (CALIBRATION)
     offset_sigma_m: float = non_negative(0.03)  # per-image additive offset (estimate)
     # clip to the training range (NYU v2 / Laina et al. 2016: up to 10 m)
     min_depth_m: float = positive(0.3, below="max_depth_m")
@@ -131,6 +132,10 @@ class Monocular(Sensor):
     def intrinsics(self) -> Intrinsics:
         p = self.params
         return Intrinsics(p.width, p.height, p.fx, p.fy, p.cx, p.cy)
+
+    def check_params(self) -> None:
+        """The network's output grid (``output_size``), which processing allocates, within the image limits."""
+        check_image_size("its network output grid (output_size)", *(int(x) for x in self.params.output_size))
 
     def plan(self, scene, T_world_cam, seed):
         K = self.intrinsics

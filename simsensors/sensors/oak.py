@@ -142,8 +142,8 @@ import numpy as np
 
 from ..frame import Invalid
 from . import postprocess as pp
-from .base import (Sensor, at_least, check_rules, count, finite, fov, image_side, in_range, non_negative, one_of,
-                   open_unit, percent, positive, samples, unit_interval, vector)
+from .base import (Sensor, at_least, check_rules, count, finite, fov, image_side, in_range, iterations, non_negative,
+                   one_of, open_unit, percent, pixels, positive, samples, unit_interval, vector)
 from .imager import ImagerModel
 from .stereo import MatcherParams, StereoSensor, disparity_to_depth
 from .stereo_core import (MatchResult, _lr_consistent, _zncc, census_transform, match, median_disparity,
@@ -174,7 +174,7 @@ class OakDLiteParams:
     full_well_e: float = positive(10000.0)       # estimate for a 3 um pixel
     read_noise_e: float = non_negative(6.0)      # estimate
     adc_bits: int = in_range(1, 16, 10)          # OV7251 10-bit raw
-    psf_sigma_px: float = non_negative(0.6)      # estimate: lens blur
+    psf_sigma_px: float = pixels(0.6)            # estimate: lens blur
     exposure_us: float = positive(20000.0)       # used when auto_exposure is off (estimate)
     gain: float = positive(1.0)                  # unity analogue gain (auto exposure adjusts the exposure time)
     auto_exposure: bool = True                   # DepthAI mono cameras run auto exposure by default
@@ -212,7 +212,7 @@ class OakDLiteParams:
     # AlgorithmControl.subpixelFractionalBits, used when subpixel
     subpixel_fractional_bits: int = one_of((3, 4, 5), 3, what="DepthAI subpixelFractionalBits")
     # DepthAI: software interpolation on the engine's cost volume (no image refinement)
-    subpixel_refine_iters: int = non_negative(0)
+    subpixel_refine_iters: int = iterations(0)
     # DepthAI speckle filter disabled by default (PostProcessing.speckleFilter)
     speckle_window_px: int = non_negative(0)
     speckle_range_px: float = non_negative(1.0)  # unused while the speckle window is 0
@@ -225,13 +225,13 @@ class OakDLiteParams:
     spatial_filter: bool = True
     spatial_alpha: float = unit_interval(0.5)
     spatial_delta_px: float = non_negative(3.0)  # DepthAI delta 0 = auto: 3 disparity levels
-    spatial_iterations: int = non_negative(1)
+    spatial_iterations: int = iterations(1)
     spatial_hole_fill_radius: int = finite(2)
     temporal_filter: bool = True
     temporal_alpha: float = unit_interval(0.4)
     temporal_delta_px: float = non_negative(3.0)
     temporal_persistence: int = non_negative(3)  # VALID_2_IN_LAST_4
-    temporal_frames: int = count(1)
+    temporal_frames: int = iterations(1, lo=1)
     # columns invalidated at the reference image's edge (depthai-shared RawStereoDepthConfig
     # AlgorithmControl.numInvalidateEdgePixels, default 0: "for left alignment from the left edge"). With 0,
     # as on the device, the band where the true match lies outside the other image keeps the matcher's

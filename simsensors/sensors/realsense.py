@@ -123,8 +123,9 @@ import numpy as np
 
 from ..render.request import ProjectorEmitter
 from . import postprocess as pp
-from .base import (Sensor, at_least, check_image_size, check_rules, count, fov, image_side, in_range, non_negative,
-                   one_of, open_unit, percent, positive, samples, seed_sequence, unit_interval, vector)
+from .base import (Sensor, at_least, check_image_size, check_rules, count, fov, image_side, in_range, iterations,
+                   non_negative, one_of, open_unit, percent, pixels, positive, samples, seed_sequence, unit_interval,
+                   vector)
 from .stereo import (ImagerModel, MatcherParams, StereoSensor, depth_to_disparity, disparity_to_depth, dot_pattern,
                      laser_speckle, offset_pose)
 
@@ -163,8 +164,10 @@ class D415Params:
     # subpixel RMS at 4 spp 0.104 px against 0.060 px with these spots, same dot size
     # (tools/d415_subpixel_rms.py)
     pattern_px_per_deg: float = positive(40.0)   # bitmap resolution: 0.025 deg texels, about 0.5 image px at 1280
-    # estimate: spot FWHM about 2 image px at 1280 (the size the tent had); not calibrated
-    dot_fwhm_deg: float = positive(0.1)
+    # estimate: spot FWHM about 2 image px at 1280 (the size the tent had); not calibrated. At most 1 deg (over
+    # three dot pitches: the dots merge into flood light), as the bitmap's blur kernel grows with it (2953 deg
+    # crashed OpenCV's Gaussian blur)
+    dot_fwhm_deg: float = in_range(0, 1, 0.1, lo_open=True, unit="deg")
     pattern_seed: int = non_negative(415)        # the pattern is fixed per device
     # renderer's light selection (noise only, not the mean): the direct integrator picks one light per
     # sample; with equal weights the projector, which brings about 99 % of the IR signal (ambient about 1 %,
@@ -185,7 +188,7 @@ class D415Params:
     # an opaque board of wall paint: 1 m, 64 spp, seed 0: 0.043 / 0.081 px at contrast 0 / 0.15, 0.08 at 0.145,
     # so 0.15 stands (on the translucent wood: 0.137 px)
     speckle_contrast: float = unit_interval(0.15)
-    speckle_grain_px: float = non_negative(1.25)
+    speckle_grain_px: float = pixels(1.25, lo_open=True)
     # -- rendering --
     band: str = "nir"
     # direct integrator. The pixel-coverage noise of the ~2 px dots sets much of the depth noise: board at
@@ -207,7 +210,7 @@ class D415Params:
     full_well_e: float = positive(4500.0)        # estimate for a 1.4 um pixel
     read_noise_e: float = non_negative(2.5)      # estimate
     adc_bits: int = in_range(1, 16, 10)          # D4 IR raw images are 10 bit (Y16 stream carries 10 significant bits)
-    psf_sigma_px: float = non_negative(0.7)      # estimate: lens blur
+    psf_sigma_px: float = pixels(0.7)            # estimate: lens blur
     exposure_us: float = positive(33000.0)       # librealsense presets.cpp default depth exposure
     gain: float = positive(16.0)                 # librealsense presets.cpp default depth gain (16 = unity)
     auto_exposure: bool = True                   # librealsense presets.cpp depth_auto_exposure = 1
@@ -234,7 +237,7 @@ class D415Params:
     texture_threshold: float = non_negative(0.0)  # default preset: textureDifferenceThreshold 0 (presets.cpp)
     confidence_threshold: float = non_negative(0.0)  # the D4 exposes no correlation-confidence gate
     # off: its linear-interpolation Gauss-Newton steps are noisy on 2 px dots (sd 0.2 px)
-    subpixel_refine_iters: int = non_negative(0)
+    subpixel_refine_iters: int = iterations(0)
     # sub-pixel: OpenCV's parabola on its aggregated cost locks to integer disparities (up to 0.3 px, i.e.
     # 1.4 mm at 0.5 m and 3.5 mm at 0.8 m: terraces on a sphere cap, MatcherParams.subpixel_ssd_step);
     # the D4 reports 1/32 px whose linearity between integer disparities Intel tunes in firmware (white
@@ -254,12 +257,12 @@ class D415Params:
     spatial_filter: bool = True                  # thesis 4.1: spatial, temporal and hole filling on, defaults
     spatial_alpha: float = unit_interval(pp.SPATIAL_DEFAULTS["alpha"])
     spatial_delta: float = non_negative(pp.SPATIAL_DEFAULTS["delta"])  # in 1/32 px disparity units
-    spatial_iterations: int = non_negative(pp.SPATIAL_DEFAULTS["iterations"])
+    spatial_iterations: int = iterations(pp.SPATIAL_DEFAULTS["iterations"])
     temporal_filter: bool = True
     temporal_alpha: float = unit_interval(pp.TEMPORAL_DEFAULTS["alpha"])
     temporal_delta: float = non_negative(pp.TEMPORAL_DEFAULTS["delta"])  # in 1/32 px disparity units
     temporal_persistence: int = non_negative(pp.TEMPORAL_DEFAULTS["persistence"])
-    temporal_frames: int = count(1)              # frames of a static scene fed to the temporal filter (1: pass-through)
+    temporal_frames: int = iterations(1, lo=1)   # frames of a static scene fed to the temporal filter (1: pass-through)
     hole_filling: bool = True
     hole_filling_mode: int = one_of((0, 1, 2), pp.HOLE_FILLING_DEFAULT_MODE,
                                     what="a librealsense hole-filling mode (0 fill from left, 1 farest from "
@@ -366,9 +369,14 @@ class D415(StereoSensor, Sensor):
         """The stereo checks, and the projector's bitmap (``projector_fov_x_deg`` x ``pattern_px_per_deg``
         texels wide), which planning draws, within the image limits."""
         super().check_params()
-        if self.params.projector:
+        p = self.params
+        if p.projector:
             check_image_size("its projector pattern (projector_fov_x_deg x pattern_px_per_deg texels wide)",
                              *self._pattern_size())
+            pitch = p.dot_pitch_deg * p.pattern_px_per_deg
+            if not 1.0 <= pitch <= max(self._pattern_size()):    # at most a dot a texel, at least one dot
+                raise ValueError(f"dot_pitch_deg x pattern_px_per_deg = {pitch:g} texels: the dot pitch must span "
+                                 f"at least one bitmap texel and at most the pattern ({max(self._pattern_size())})")
 
     def pattern(self) -> np.ndarray:
         """The projector's dot pattern ``(H, W)`` float32 (fixed per device: ``pattern_seed``)."""

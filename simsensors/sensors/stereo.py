@@ -55,8 +55,8 @@ from ..geometry import register_depth as _register_depth
 from ..render.integrators import get_integrator
 from ..render.request import Imager, RenderRequest
 from ..scene.camera import Intrinsics
-from .base import (at_least, check_rules, count, finite, in_range, non_negative, one_of, percent, seed_sequence,
-                   unit_interval, vector)
+from .base import (at_least, check_rules, count, finite, in_range, iterations, non_negative, one_of, percent, pixels,
+                   seed_sequence, unit_interval, vector)
 from .imager import ImagerModel, auto_exposure_us, expose, laser_speckle, to_8bit
 from .stereo_core import MatchResult, assign_reasons, census_transform, match
 
@@ -190,8 +190,8 @@ class MatcherParams:
     median_kernel: int = one_of((0, 1, 3, 5, 7), 0)
     pre_filter_cap: int = count(31)     # OpenCV StereoSGBM raises anything below 15 to 15
     census_window: tuple = vector(2, (7, 9), positive=True)
-    subpixel_refine_iters: int = non_negative(0)
-    confidence_window: int = non_negative(0)
+    subpixel_refine_iters: int = iterations(0)
+    confidence_window: int = pixels(0)
     reject_range_edge: bool = False
     min_block_cost: float = non_negative(0.0)
     subpixel_ssd_step: float = unit_interval(0.0, unit="px")
@@ -208,6 +208,11 @@ class MatcherParams:
         h, w = self.census_window
         if h % 2 == 0 or w % 2 == 0 or h * w - 1 > 63:
             raise ValueError(f"MatcherParams.census_window must be odd x odd with at most 63 bits, got {h}x{w}")
+        a = self.block_size * self.block_size
+        for name, pen in (("p1", self.p1), ("p2", self.p2)):
+            if int(round(pen * a)) > 32767:      # both aggregations keep penalties and path costs in int16
+                raise ValueError(f"MatcherParams.{name}={pen:g} x block_size^2 ({a}) = {pen * a:.6g} does not fit the "
+                                 f"int16 path costs (32767)")
         if self.cost == "census":
             # the aggregation runs in int16: four paths of at most (block cost + P2) each must stay below the
             # invalid mark, or sums wrap and rejected candidates read as valid (docs/traps.md, "int16

@@ -83,8 +83,8 @@ from ..frame import Frame, Invalid, Truth
 from ..geometry import backproject, project, register_depth
 from ..render.request import Imager, ProjectorEmitter, RenderRequest
 from ..scene.camera import Intrinsics
-from .base import (Sensor, at_least, check_image_size, check_rules, count, finite, fov, image_side, in_range,
-                   non_negative, one_of, open_unit, positive, samples, seed_sequence, unit_interval, vector)
+from .base import (Sensor, check_image_size, check_rules, count, finite, fov, image_side, in_range, non_negative,
+                   one_of, open_unit, pixels, positive, samples, seed_sequence, unit_interval, vector)
 
 __all__ = ["Xtion", "PepperXtion", "XtionParams", "CoverParams", "speckle_pattern", "reference_image",
            "match_pattern", "SpeckleMatch", "disparity_to_depth", "depth_to_disparity", "quantise_disparity",
@@ -151,7 +151,7 @@ class XtionParams:
     # --- imager ---
     spp: int = samples(16)              # samples per pixel of the IR render (pixel-area integration; ~0.1 px
                                         # disparity noise floor, measured while writing this module)
-    psf_sigma_px: float = non_negative(0.8)  # optical blur of the IR lens, Gaussian sigma (estimate)
+    psf_sigma_px: float = pixels(0.8)        # optical blur of the IR lens, Gaussian sigma (estimate)
     signal_e_1m: float = positive(60000.0)  # electrons a pixel would collect if fully lit by the pattern on an albedo-1
                                         # Lambertian plane at 1 m (a dot covers ~1/4 pixel and is blurred, so dot
                                         # peaks on a white board reach full well near 0.45 m: estimate)
@@ -161,7 +161,7 @@ class XtionParams:
     # --- processing ---
     # stored reference plane z0 (value: estimate; principle: Khoshelham & Elberink 2012)
     ref_distance_m: float = positive(1.5)
-    window_px: int = at_least(3, 9)     # correlation window, 9 x 9 (issue 5; Kinect literature)
+    window_px: int = pixels(9, lo=3.0)  # correlation window, 9 x 9 (issue 5; Kinect literature)
     subpixel_steps: int = count(8)      # 1/8-pixel disparity quantisation (Khoshelham & Elberink 2012)
     search_min_m: float = positive(0.45, below="search_max_m")  # depth range of the disparity search (estimate)
     search_max_m: float = positive(8.0)  # (estimate)

@@ -82,8 +82,8 @@ from ..frame import Frame, Invalid, Truth
 from ..geometry import range_to_depth
 from ..render.request import Imager, RenderRequest
 from ..scene.camera import Intrinsics
-from .base import (Sensor, check_rules, count, finite, fov, image_side, in_range, non_negative, open_unit, percent,
-                   positive, samples, seed_sequence, unit_interval, vector)
+from .base import (Sensor, check_rules, finite, fov, image_side, in_range, iterations, non_negative, open_unit,
+                   percent, pixels, positive, samples, seed_sequence, vector)
 
 __all__ = ["BaslerToF", "BaslerToFParams"]
 
@@ -108,20 +108,22 @@ class BaslerToFParams:
     max_range_m: float = positive(13.32)  # thesis table 2.1: 13 320 mm maximum -> T_p = 2 R / c
     cw_freq_mhz: float = positive(11.25)  # only for scheme="cw" (estimate; c / 2f = 13.32 m)
     # --- light transport (rendering) --------------------------------------------------------------
-    max_bounces: int = count(8)         # surface vertices per path (1 = no multipath). In a closed room
+    max_bounces: int = iterations(8, lo=1)         # surface vertices per path (1 = no multipath). In a closed room
     # (wall albedo 0.8) the inter-reflection series converges slowly: on the board at 60 deg / 3 m the
     # multipath bias is 306 / 416 / 489 / 584 / 601 mm with 3 / 4 / 5 / 8 / 12 vertices
     # (tof_room_probe in docs/probes.md), so 8 leaves about 3 % of it; light transport itself has no limit
     spp: int = samples(12)              # samples per pixel (pixel-area integration), see the benchmark
-    indirect_fraction: float = unit_interval(0.5)  # share of paths continued past the first vertex (unbiased)
-    rr_after_bounces: int = non_negative(3)  # Russian roulette past this many vertices (rendering only, unbiased)
+    indirect_fraction: float = open_unit(0.5)  # share of paths continued past the first vertex (unbiased;
+                                        # the integrator divides by it)
+    rr_after_bounces: int = iterations(3)    # Russian roulette past this many vertices (rendering only, unbiased)
     rr_survival: float = open_unit(0.5)  # ... continuing with this probability at each further vertex
-    denoise_radius_px: int | None = non_negative(None)  # guided filter on indirect light; None -> 8 px at 640 wide
+    denoise_radius_px: int | None = pixels(None)        # guided filter on indirect light; None -> 8 px at 640 wide
     denoise_filter: str = "edge_aware"  # rendering only: "guided" alone, or "edge_aware" (then an a-trous
     # pass along flat surfaces, :func:`simsensors.render.tof._edge_aware`; docs/physics.md, Basler ToF,
     # "Rendering-only"); both need denoise_radius_px > 0 (0 leaves the indirect light unfiltered)
-    denoise_iterations: int | None = count(None)  # edge_aware: dilations 1 .. 2^(n-1) px; None -> 5 at 640 wide
+    # edge_aware: dilations 1 .. 2^(n-1) px, at most 2^14 (the largest image side); None -> 5 at 640 wide
     # (measured choice on the study board: 6 flattened the 60 deg / 3 m board, 4 left more noise)
+    denoise_iterations: int | None = in_range(1, 15, None)
     ambient: bool = True                # room light in the NIR band (scene lights' nir_fraction)
     ambient_spp: int = samples(2)       # (rendered at half resolution: it only adds shot noise)
     # --- imager -----------------------------------------------------------------------------------
@@ -137,7 +139,7 @@ class BaslerToFParams:
     full_well_e: float = positive(60000.0)  # estimate: per gate (typical of CCD/CMOS ToF pixels, 10 - 20 um)
     read_noise_e: float = non_negative(30.0)  # estimate: per gate read-out
     vignetting_exponent: float = non_negative(4.0)  # natural cos^4 relative illumination (textbook radiometry)
-    psf_sigma_px: float = non_negative(0.5)  # estimate: lens blur (Gaussian core)
+    psf_sigma_px: float = pixels(0.5)        # estimate: lens blur (Gaussian core)
     # estimate: share of light spread by in-lens/sensor scattering
     scatter_fraction: float = in_range(0, 1, 0.02, hi_open=True)
     scatter_sigma_frac: float = open_unit(0.15)  # estimate: scatter halo width as a share of the image width
@@ -151,7 +153,9 @@ class BaslerToFParams:
     # uos/basler_tof default FilterStrength 190 (50..240)
     temporal_strength: int = in_range(50, 240, 190, what="Basler FilterStrength")
     outlier_tolerance_mm: float = non_negative(2000.0)  # uos/basler_tof default OutlierTolerance 2000 mm
-    spatial_sigma_k: float = non_negative(3.0)  # estimate: neighbours within k predicted sigma are averaged
+    # estimate: neighbours within k predicted sigma are averaged (at most 1000: beyond, every neighbour is; 1e300
+    # overflowed float32)
+    spatial_sigma_k: float = in_range(0, 1000, 3.0)
 
     def __post_init__(self):
         check_rules(self)
