@@ -387,7 +387,13 @@ def test_the_limits_are_what_the_readme_states():
     ("d415", {"speckle_grain_px": "0.0"}, "speckle_grain_px=0.0"),
     ("d415", {"dot_fwhm_deg": "2953"}, "dot_fwhm_deg=2953 (must lie in (0, 1] deg)"),
     ("d415", {"dot_pitch_deg": "1e-6"}, "the dot pitch must span at least one bitmap texel"),
-    ("d415", {"dot_pitch_deg": "2.6e277"}, "the dot pitch must span"),
+    ("d415", {"dot_pitch_deg": "100"}, "the dot pitch must span at least one bitmap texel and at most the pattern"),
+    ("d415", {"dot_pitch_deg": "2.6e277"}, "dot_pitch_deg=2.6e+277 (must stay within +-1e+09"),
+    ("pepper_xtion", {"read_noise_e": "1.5e204"}, "read_noise_e=1.5e+204 (must stay within +-1e+09"),
+    ("oak_d_lite", {"speckle_window_px": "99999999999999999999"}, "speckle_window_px=99999999999999999999"),
+    ("basler_tof", {"led_half_power_deg": "1e-308"}, "led_half_power_deg=1e-308"),
+    ("pepper_xtion", {"ref_distance_m": "2.47e-306"}, "the disparity search (search_min_m, search_max_m against "
+                                                      "ref_distance_m) spans"),
     ("d415", {"projector_fov_y_deg": "1e-228"}, "its projector pattern (projector_fov_x_deg x pattern_px_per_deg "
                                                 "texels wide) would be 2680 x 0 px, with no pixel"),
     ("d415", {"temporal_frames": "1000000"}, "temporal_frames=1000000 (a number of passes: must lie in [1, 1000])"),

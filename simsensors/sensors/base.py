@@ -41,7 +41,7 @@ from ..scene.scene import Scene
 __all__ = ["Sensor", "seed_sequence", "check_seed", "Rule", "RULE_KEY", "rule", "finite", "positive", "non_negative",
            "at_least", "count", "in_range", "unit_interval", "open_unit", "percent", "fov", "one_of", "vector",
            "image_side", "samples", "pixels", "iterations", "MAX_ITERATIONS", "field_rules", "rule_problems",
-           "check_rules", "check_image_size",
+           "check_rules", "check_image_size", "MAX_PARAMETER",
            "MAX_IMAGE_SIDE_PX", "MAX_IMAGE_PIXELS", "MAX_SPP", "available_memory_bytes"]
 
 
@@ -373,6 +373,26 @@ def field_rules(cls: type) -> tuple:
     return tuple((f, f.metadata.get(RULE_KEY)) for f in dataclasses.fields(cls))
 
 
+#: the largest magnitude of a numeric parameter whose rule states no upper (or lower) limit: the largest default
+#: is 8e4 (electrons), so 1e9 leaves four orders of magnitude; beyond, the models' float32 arithmetic overflows
+#: or OpenCV's int arguments wrap (a read noise of 1.5e204 e-, a full well of 1.8e308, a speckle window of 1e20 px)
+MAX_PARAMETER = 1e9
+
+
+def _magnitude_problem(name: str, value, r: Rule) -> str | None:
+    """A value beyond +-:data:`MAX_PARAMETER` on a side its rule leaves open, for a value that passed its rule."""
+    if r.choices is not None or r.inf_ok or isinstance(value, (bool, np.bool_, str)) or value is None:
+        return None
+    xs = list(value) if isinstance(value, (tuple, list, np.ndarray)) else [value]
+    if not all(_is_number(x) for x in xs):
+        return None
+    big = any((float(x) > MAX_PARAMETER and math.isinf(float(r.hi)))
+              or (float(x) < -MAX_PARAMETER and math.isinf(float(r.lo))) for x in xs)
+    if big:
+        return f"{name}={value!r} (must stay within +-{MAX_PARAMETER:g}, the most any parameter may be)"
+    return None
+
+
 def _metres_problem(name: str, value, r: Rule) -> str | None:
     """A ``*_m`` value (or vector) beyond the coordinate cap, for a value that passed its rule."""
     if not name.endswith("_m") or r.inf_ok or isinstance(value, (bool, np.bool_, str)) or value is None:
@@ -391,14 +411,15 @@ def rule_problems(cls: type, values: dict) -> list[str]:
     fields (``below`` / ``at_most``). A numeric field without a declared rule is held to ``Rule()`` (a
     finite number). A length in metres (a field named ``*_m``, as in scene files) also stays within the
     renderer's coordinate cap, +-:data:`~simsensors.geometry.MAX_COORDINATE_M` (an LED offset of 1e283 m gave
-    non-finite weights after rendering), unless its rule admits infinity (no limit). The one parameter
-    checker of the package."""
+    non-finite weights after rendering), unless its rule admits infinity (no limit), and no value goes beyond
+    +-:data:`MAX_PARAMETER` on a side its rule leaves open. The one parameter checker of the package."""
     bad, order = [], []
     for f, r in field_rules(cls):
         if f.name not in values:
             continue
         r = r if r is not None else Rule()
-        why = r.problem(f.name, values[f.name], f.default) or _metres_problem(f.name, values[f.name], r)
+        v = values[f.name]
+        why = r.problem(f.name, v, f.default) or _metres_problem(f.name, v, r) or _magnitude_problem(f.name, v, r)
         if why:
             bad.append(why)
         for other, equal_ok in ((r.below, False), (r.at_most, True)):

@@ -168,7 +168,7 @@ class D415Params:
     # three dot pitches: the dots merge into flood light), as the bitmap's blur kernel grows with it (2953 deg
     # crashed OpenCV's Gaussian blur)
     dot_fwhm_deg: float = in_range(0, 1, 0.1, lo_open=True, unit="deg")
-    pattern_seed: int = non_negative(415)        # the pattern is fixed per device
+    pattern_seed: int = in_range(0, 2 ** 32 - 1, 415)  # the pattern is fixed per device (a 32-bit seed)
     # renderer's light selection (noise only, not the mean): the direct integrator picks one light per
     # sample; with equal weights the projector, which brings about 99 % of the IR signal (ambient about 1 %,
     # d415_sphere_noise in docs/probes.md), got only 1 of 3 samples in the study rooms, and that selection noise

@@ -144,7 +144,8 @@ class XtionParams:
     pattern_oversample: int = count(2)  # pattern cells per camera pixel and axis (estimate: dots smaller than a pixel)
     # share of lit pattern cells: ~1 dot per 7 camera px (estimate, Kinect-like density)
     dot_fill: float = open_unit(0.035)
-    pattern_seed: int = non_negative(1354)  # the diffractive element is fixed: one pattern per device model (arbitrary)
+    # the diffractive element is fixed: one pattern per device model (arbitrary; a 32-bit seed)
+    pattern_seed: int = in_range(0, 2 ** 32 - 1, 1354)
     projector_intensity: float = positive(1.0)  # Mitsuba projector scale: a facing Lambertian plane at z returns
                                         # albedo * scale * pattern / z^2 (test_ir_radiometry)
     render_near_m: float = positive(0.4)  # nearest depth the projected pattern margin covers (estimate)
@@ -515,6 +516,12 @@ class Xtion(Sensor):
         wp, hp, _, _ = _projector_geometry(self.ir_intrinsics, self.params)
         check_image_size("its projector pattern (pattern_oversample x the IR grid, widened for render_near_m)",
                          wp, hp)
+        fb = self.ir_intrinsics.fx * self.params.baseline_m
+        span = fb * abs(1 / self.params.search_min_m - 1 / self.params.ref_distance_m) + \
+            fb * abs(1 / self.params.search_max_m - 1 / self.params.ref_distance_m)
+        if not span <= wp:       # a shift beyond the pattern finds nothing (1e-306 m overflowed the search)
+            raise ValueError(f"the disparity search (search_min_m, search_max_m against ref_distance_m) spans "
+                             f"{span:.4g} px, more than the projector pattern's {wp} px")
 
     def processing_bytes(self, request) -> int:
         """The base's share a pixel plus the reference image (float64) and the matcher's correlation volume of one

@@ -100,9 +100,9 @@ class BaslerToFParams:
     led_offset_x_m: float = finite(0.035)  # estimate: LED banks left and right of the lens (product photos)
     led_bank_size_m: tuple = vector(2, (0.012, 0.040), positive=True)  # estimate: 4 LEDs in a column per bank
     led_intensity_w_sr: float = positive(4.0)  # estimate: peak on-axis radiant intensity of all 8 LEDs (~0.5 W/sr each)
-    # estimate: beam sized to the FOV (half diagonal ~35 deg)
-    led_half_power_deg: float = in_range(0, 90, 35.0, lo_open=True, hi_open=True, what="a beam's half-power angle",
-                                         unit="deg")
+    # estimate: beam sized to the FOV (half diagonal ~35 deg); from 0.01 deg (narrower, the cos^m exponent
+    # overflows: 1e-308 deg divided by zero)
+    led_half_power_deg: float = in_range(0.01, 90, 35.0, hi_open=True, what="a beam's half-power angle", unit="deg")
     # --- modulation -------------------------------------------------------------------------------
     scheme: str = "pulsed"              # thesis section 2.7.2: pulsed ToF
     max_range_m: float = positive(13.32)  # thesis table 2.1: 13 320 mm maximum -> T_p = 2 R / c
