@@ -120,6 +120,40 @@ def missing_dirs(out) -> tuple[list, Path | None]:
     return missing, None
 
 
+def remove_empty_dirs(dirs) -> None:
+    """Remove ``dirs`` (deepest first), each only if it is still empty: directories this run created."""
+    for d in dirs:
+        try:
+            d.rmdir()
+        except OSError:
+            pass
+
+
+def create_and_lock(out, purpose: str, what: str) -> tuple[list, "OutputLock"]:
+    """Create ``out`` and its missing parents and take its :class:`OutputLock`: returns (the directories this run
+    created, deepest first; the held lock). On a failure it removes what it created and raises
+    :class:`OutputError` (``what``: how the message starts, e.g. ``"cannot write the dataset to DIR"``). The one
+    place where datasets, studies and the demo make their output directory."""
+    made = []
+    try:
+        for d in reversed(missing_dirs(out)[0]):
+            try:
+                d.mkdir()
+            except FileExistsError:          # made meanwhile by someone else: not this run's
+                continue
+            made.insert(0, d)
+    except OSError as e:
+        remove_empty_dirs(made)
+        raise OutputError(f"{what}: {e.strerror or e}") from None
+    lock = OutputLock(out, purpose)
+    try:
+        lock.acquire()
+    except OutputError:
+        remove_empty_dirs(made)
+        raise
+    return made, lock
+
+
 def _exists(p: Path) -> bool:
     try:
         return p.exists()

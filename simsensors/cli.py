@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ._files import (OutputError, OutputLock, atomic_write_text, interrupts_deferred, missing_dirs,
-                     read_json_object, restore_signals, signals_as_interrupt, visible_entries)
+from ._files import (OutputError, atomic_write_text, create_and_lock, interrupts_deferred, missing_dirs,
+                     read_json_object, remove_empty_dirs, restore_signals, signals_as_interrupt, visible_entries)
 from .dataset import DatasetError, write_dataset
 from .dataset.io import DEPTH_SCALE_M, _imwrite16, depth_to_png16
 from .metrology.fits import fit_plane_lsq, fit_sphere_lsq
@@ -209,7 +209,7 @@ def cmd_demo(a) -> int:
     scene = _load_scene(a.scene)
     sensor = _make_sensor(a.sensor, None, {})
     out = Path(a.out)
-    made_dirs, blocker = missing_dirs(out)
+    blocker = missing_dirs(out)[1]
     if blocker == out:
         raise UsageError(f"--out {out} exists and is not a directory")
     if blocker is not None:
@@ -220,16 +220,8 @@ def cmd_demo(a) -> int:
         raise UsageError(f"cannot write the demo's files to {out}: {', '.join(taken)} there is a directory")
     _check_demo_out(out)
     try:
-        for d in reversed(made_dirs):
-            d.mkdir(exist_ok=True)
-    except OSError as e:
-        _remove_empty_dirs(made_dirs)
-        raise UsageError(f"cannot write the demo's files to {out}: {e.strerror or e}") from None
-    lock = OutputLock(out, "demo")
-    try:
-        lock.acquire()
+        made_dirs, lock = create_and_lock(out, "demo", f"cannot write the demo's files to {out}")
     except OutputError as e:
-        _remove_empty_dirs(made_dirs)
         raise UsageError(str(e)) from None
     made, tmp, kept = [], None, False        # made: the files this run created in out
     try:
@@ -272,7 +264,7 @@ def cmd_demo(a) -> int:
                         pass
             lock.release(remove_lock_file=not kept)
             if not kept:
-                _remove_empty_dirs(made_dirs)   # deepest first: only directories this run created, if empty
+                remove_empty_dirs(made_dirs)   # deepest first: only directories this run created, if empty
     s = frame.summary()
     rng = (f"depth {s['depth_min_m']:.3f}-{s['depth_max_m']:.3f} m" if s["depth_min_m"] is not None
            else "no valid depth (nothing in view?)")
@@ -319,14 +311,6 @@ def _refuse_unused(a, flags: dict, why: str) -> None:
     used = [name for name, given in flags.items() if given]
     if used:
         raise UsageError(f"{', '.join(used)} {'has' if len(used) == 1 else 'have'} no effect {why}")
-
-
-def _remove_empty_dirs(dirs) -> None:
-    for d in dirs:
-        try:
-            d.rmdir()
-        except OSError:
-            pass
 
 
 def _check_study_out(out, study: str) -> None:

@@ -50,8 +50,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .._files import (OutputError, OutputLock, interrupts_deferred, json_default, missing_dirs, read_json_object,
-                      visible_entries)
+from .._files import (OutputError, create_and_lock, interrupts_deferred, json_default, missing_dirs, read_json_object,
+                      remove_empty_dirs, visible_entries)
 from .._optional import cv2
 from ..frame import Frame, Truth
 from ..provenance import code_fingerprint, package_version
@@ -376,22 +376,9 @@ def write_dataset(scene, sensor, out_dir, frames: int = 1, seed: int = 0, progre
     if blocker is not None and blocker != out:
         raise DatasetError(f"cannot write the dataset to {out}: {blocker} is a file, not a directory")
     _owned(out)                       # a refusal of a directory that is not this run's creates nothing
-    made_dirs = []                                      # out and the parents this run creates, deepest first
-    try:
-        for d in reversed(missing):
-            try:
-                d.mkdir()
-            except FileExistsError:
-                continue
-            made_dirs.insert(0, d)
-    except OSError as e:
-        _remove_dirs(made_dirs)
-        raise DatasetError(f"cannot write the dataset to {out}: {e.strerror or e}") from None
-    lock = OutputLock(out, "render")
-    try:
-        lock.acquire()
+    try:                            # out and the parents this run creates (deepest first), and the lock
+        made_dirs, lock = create_and_lock(out, "render", f"cannot write the dataset to {out}")
     except OutputError as e:
-        _remove_dirs(made_dirs)
         raise DatasetError(str(e)) from None
     made = []                   # the files and directories this run creates inside out, in order
     plan = None
@@ -475,16 +462,7 @@ def write_dataset(scene, sensor, out_dir, frames: int = 1, seed: int = 0, progre
                         pass
             lock.release(remove_lock_file=leave_nothing)
             if leave_nothing:
-                _remove_dirs(made_dirs)
-
-
-def _remove_dirs(dirs) -> None:
-    """Remove ``dirs`` (deepest first), each only if empty: directories this run created."""
-    for d in dirs:
-        try:
-            d.rmdir()
-        except OSError:
-            pass
+                remove_empty_dirs(made_dirs)
 
 
 @dataclass

@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .._files import (OutputError, OutputLock, atomic_write_bytes, atomic_write_text, interrupts_deferred,
-                      json_default, missing_dirs, read_json_object, restore_signals, signals_as_interrupt,
-                      visible_entries)
+from .._files import (OutputError, atomic_write_bytes, atomic_write_text, create_and_lock, interrupts_deferred,
+                      json_default, missing_dirs, read_json_object, remove_empty_dirs, restore_signals,
+                      signals_as_interrupt, visible_entries)
 from ..render.variant import set_thread_count
 
 __all__ = ["atomic_write_bytes", "atomic_write_text", "json_default", "format_csv_value", "write_csv",
@@ -125,24 +125,7 @@ def study_output(out, study: str, *, start: bool = True):
     once the block has started."""
     out = Path(out)
     check_study_out(out, study)
-    missing = missing_dirs(out)[0]
-    made = []
-    try:
-        for d in reversed(missing):
-            try:
-                d.mkdir()
-            except FileExistsError:
-                continue
-            made.insert(0, d)
-    except OSError as e:
-        _remove_empty(made)
-        raise OutputError(f"cannot create --out {out}: {e.strerror or e}") from None
-    lock = OutputLock(out, f"{study} study")
-    try:
-        lock.acquire()
-    except OutputError:
-        _remove_empty(made)
-        raise
+    made, lock = create_and_lock(out, f"{study} study", f"cannot create --out {out}")
     try:
         check_study_out(out, study)             # again, now that no other run writes here
         if start:
@@ -150,21 +133,13 @@ def study_output(out, study: str, *, start: bool = True):
     except BaseException:
         with interrupts_deferred():
             lock.release(remove_lock_file=True)
-            _remove_empty(made)
+            remove_empty_dirs(made)
         raise
     try:
         yield lock
     finally:
         with interrupts_deferred():
             lock.release()
-
-
-def _remove_empty(dirs) -> None:
-    for d in dirs:
-        try:
-            d.rmdir()
-        except OSError:
-            pass
 
 
 # --------------------------------------------------------------------------- workers and signals
