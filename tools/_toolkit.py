@@ -83,6 +83,21 @@ class OutDir:
         return self._commit(name, buf.tobytes())
 
 
+def parse_params(items) -> dict:
+    """``KEY=VALUE`` strings (VALUE as JSON, else the text) -> ``{KEY: value}``, as ``simsensors --param``; a
+    string without ``=`` or without a key is a SystemExit naming it."""
+    out = {}
+    for kv in items:
+        k, eq, v = kv.partition("=")
+        if not eq or not k.strip():
+            raise SystemExit(f"--param expects KEY=VALUE, got {kv!r}")
+        try:
+            out[k] = json.loads(v)
+        except json.JSONDecodeError:
+            out[k] = v
+    return out
+
+
 def set_threads(n: int) -> None:
     """``n`` renderer threads and one OpenCV thread (the tools' matching is single-threaded like the study's)."""
     import cv2

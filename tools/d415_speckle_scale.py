@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 import time
 from pathlib import Path
@@ -43,7 +42,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _toolkit import OutDir, add_common, set_threads  # noqa: E402
+from _toolkit import OutDir, add_common, parse_params, set_threads  # noqa: E402
 
 TOOL = "speckle_scale"
 SCENES = ("thesis_board_wood_500mm_60deg", "thesis_board_wood_500mm_30deg", "thesis_wall_concrete_500mm_60deg")
@@ -90,13 +89,7 @@ def main(argv=None) -> int:
     ap.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
                     help="D415 parameter override, VALUE as JSON (repeatable)")
     a = ap.parse_args(argv)
-    params = dict(QUICK) if a.quick else {}
-    for kv in a.param:
-        k, _, v = kv.partition("=")
-        try:
-            params[k] = json.loads(v)
-        except json.JSONDecodeError:
-            params[k] = v
+    params = {**(dict(QUICK) if a.quick else {}), **parse_params(a.param)}
     scenes = a.scenes or (SCENES[:1] if a.quick else SCENES)
     out = OutDir(a.out, TOOL)
     out.check(f"{TOOL}.csv", f"{TOOL}.json")

@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import json
 import sys
 import time
 from pathlib import Path
@@ -51,7 +50,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _toolkit import OutDir, add_common, set_threads  # noqa: E402
+from _toolkit import OutDir, add_common, parse_params, set_threads  # noqa: E402
 
 TOOL = "d415_subpixel_rms"
 # Intel (librealsense issue 3904, A. Grunnet-Jepsen): "best to use about 0.08" px subpixel RMS
@@ -94,13 +93,7 @@ def main(argv=None) -> int:
                     help="D415 parameter override, VALUE as JSON (repeatable)")
     ap.add_argument("--png", action="store_true", help="also write the left IR image of each shot")
     a = ap.parse_args(argv)
-    params = {}
-    for kv in a.param:
-        k, _, v = kv.partition("=")
-        try:
-            params[k] = json.loads(v)
-        except json.JSONDecodeError:
-            params[k] = v
+    params = parse_params(a.param)
     base = dict(QUICK) if a.quick else {"spp": 64}
     if a.spp is not None:
         base["spp"] = a.spp
