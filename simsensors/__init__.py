@@ -11,7 +11,7 @@ Importing this package is light: Mitsuba, Open3D and OpenCV load only when used.
 from __future__ import annotations
 
 from .dataset import open_dataset
-from .frame import Frame, Invalid, Truth
+from .frame import Frame, Invalid, Provenance, Truth
 from .scene import (CameraPose, Intrinsics, Scene, SceneError, list_materials, list_scenes, load_scene,
                     scene_from_dict, scene_from_toml)
 from .provenance import package_version
@@ -20,6 +20,6 @@ from .sensors import list_sensors, make_sensor
 __version__ = package_version()   # one source: the package metadata (pyproject.toml)
 
 
-__all__ = ["__version__", "Frame", "Invalid", "Truth", "CameraPose", "Intrinsics", "Scene", "SceneError",
+__all__ = ["__version__", "Frame", "Invalid", "Provenance", "Truth", "CameraPose", "Intrinsics", "Scene", "SceneError",
            "list_materials", "list_scenes", "load_scene", "scene_from_dict", "scene_from_toml", "list_sensors",
            "make_sensor", "open_dataset"]

@@ -5,7 +5,7 @@ computed on first access and kept. Pure Python, imports nothing of the package (
 """
 from __future__ import annotations
 
-_LAZY_FIELDS = frozenset({"normals_cam"})
+_LAZY_FIELDS = frozenset({"normals_cam", "surface_id"})
 
 
 def lazy_getattribute(self, name):

@@ -8,7 +8,9 @@ SIGHUP stopped it (130, 143, 129; the clean-up ran, as for Ctrl-C). Errors print
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import math
 import os
 import re
 import shutil
@@ -22,13 +24,18 @@ import numpy as np
 
 from ._files import (OutputError, atomic_write_text, create_and_lock, interrupts_deferred, missing_dirs,
                      read_json_object, remove_empty_dirs, restore_signals, signals_as_interrupt, visible_entries)
-from .dataset import DatasetError, write_dataset
+from .dataset import DatasetError, trajectory_indices, write_dataset
 from .dataset.io import DEPTH_SCALE_M, _imwrite16, depth_to_png16
+from .dataset.cache import MARKER as CACHE_MARKER, FrameCache, default_cache_dir, env_cache_setting, is_cache_dir
+from .export import DEPTH_ENCODINGS, FORMATS as EXPORT_FORMATS, ExportError, export_dataset
+from .generate import EXECUTORS, ExecutorError, GenerateError, JobError, generate as run_generate_job
 from .metrology.fits import fit_plane_lsq, fit_sphere_lsq
 from .provenance import code_fingerprint, package_version
 from .scene import SceneError, list_scenes, load_scene
 from .sensors import list_sensors, make_sensor, sensor_class, sensor_status
+from .sensors.base import param_listing
 from .studies.common import check_study_out
+from .viewer import MAX_POINTS, ViewError, ViewExtraMissing, view_dataset
 
 __all__ = ["main"]
 
@@ -84,6 +91,24 @@ def _load_scene(name):
         raise UsageError(str(e)) from None
 
 
+def _duration(seconds: float) -> str:
+    """``6.1 s``, ``2 min 05 s``, ``1 h 02 min``: for progress lines."""
+    s = max(0.0, float(seconds))
+    if s < 60:
+        return f"{s:.1f} s"
+    if s < 3600:
+        return f"{int(s // 60)} min {int(s % 60):02d} s"
+    return f"{int(s // 3600)} h {int(s % 3600 // 60):02d} min"
+
+
+def _no_trajectory(scene, a):
+    """None (every frame from the scene's camera); a stride or spread asked of a scene without a trajectory is
+    an error."""
+    if a.stride is not None or a.spread:
+        raise UsageError(f"scene {scene.name!r} has no trajectory: --stride and --spread choose trajectory poses")
+    return None
+
+
 def cmd_render(a) -> int:
     scene = _load_scene(a.scene)
     sensor = _make_sensor(a.sensor, a.preset, _parse_params(a.param))
@@ -92,17 +117,35 @@ def cmd_render(a) -> int:
     except ValueError as e:
         raise UsageError(str(e)) from None
     t0 = time.perf_counter()
+    # the ETA goes by the frames captured since the last skipped one, after the first of them where there are
+    # more (the first also pays for loading the renderer and compiling its kernels)
+    pace = {"since": t0, "captured": 0, "first": None}
 
     def progress(i, n, info):
+        now = time.perf_counter()
+        if info == "skipped":
+            pace.update(since=now, captured=0, first=None)
+        else:
+            pace["captured"] += 1
+            if pace["first"] is None:
+                pace["first"] = now
         if not a.quiet:
             msg = "skipped (already complete)" if info == "skipped" else (
                 f"valid {info['valid_pct']:.1f} %"
                 + (f", rmse {info['rmse_mm']:.2f} mm" if info.get("rmse_mm") is not None else "")
                 + (f" (captured again: the damaged frame is kept as {info['replaced']})" if info.get("replaced")
                    else ""))
-            print(f"frame {i + 1}/{n}: {msg}", flush=True)
+            eta = ""
+            if i + 1 < n and pace["captured"]:
+                per_frame = ((now - pace["first"]) / (pace["captured"] - 1) if pace["captured"] > 1
+                             else now - pace["since"])
+                eta = f", ETA {_duration(per_frame * (n - i - 1))}"
+            print(f"frame {i + 1}/{n}: {msg}; elapsed {_duration(now - t0)}{eta}", flush=True)
     try:
-        res = write_dataset(scene, sensor, a.out, frames=a.frames, seed=a.seed, progress=progress, stream=a.stream)
+        poses = (trajectory_indices(len(scene.trajectory), a.frames, a.stride, a.spread) if scene.trajectory
+                 else _no_trajectory(scene, a))
+        res = write_dataset(scene, sensor, a.out, frames=a.frames, seed=a.seed, progress=progress, stream=a.stream,
+                            poses=poses)
     except DatasetError as e:
         raise UsageError(str(e)) from None
     if not a.quiet:
@@ -111,17 +154,62 @@ def cmd_render(a) -> int:
     return 0
 
 
+def _param_text(v) -> str:
+    """A parameter value as ``--param`` takes it (JSON; a string bare, a settings block as a table)."""
+    if dataclasses.is_dataclass(v) and not isinstance(v, type):
+        v = dataclasses.asdict(v)
+    if isinstance(v, str):
+        return v
+    if isinstance(v, float) and math.isinf(v):
+        return "inf" if v > 0 else "-inf"
+    return json.dumps(v, default=lambda x: x.tolist() if hasattr(x, "tolist") else str(x))
+
+
+def _sensor_sentence(n: str) -> str:
+    """The first sentence of sensor ``n``'s module docstring, or of its class's where the module holds several
+    sensors (xtion, pepper_xtion)."""
+    cls = sensor_class(n)
+    mod = (cls.__module__ and sys.modules[cls.__module__].__doc__ or "").strip()
+    shared = sum(sensor_class(m).__module__ == cls.__module__ for m in list_sensors()) > 1
+    text = (cls.__doc__ or "").strip() if shared and cls.__doc__ else mod
+    first = " ".join(text.split("\n\n")[0].split())
+    return re.split(r"[.]\s+(?=[A-Z])", first)[0].rstrip(".")
+
+
+def _print_sensor_params(name: str) -> None:
+    """One sensor's parameters (value without --param and --preset, unit, rule, the field's comment in the
+    source) and what each preset sets."""
+    try:
+        sensor = make_sensor(name)
+    except (ValueError, ImportError) as e:     # unknown (with a suggestion) or unavailable (with the import error)
+        raise UsageError(str(e)) from None
+    values = {f.name: getattr(sensor.params, f.name) for f in dataclasses.fields(sensor.params)}
+    rows = param_listing(type(sensor.params), values)
+    print(f"{name}: {_sensor_sentence(name)}")
+    print(f"  {len(rows)} parameters, set with --param NAME=VALUE (VALUE as JSON); value: the one used without "
+          f"--param" + (f" (and without --preset: the {sensor.preset!r} preset)" if sensor.preset else ""))
+    short = [t if len(t) <= 40 else t[:37] + "..." for t in (_param_text(r["value"]) for r in rows)]
+    cells = [(r["name"], v, r["unit"] or "-", r["rule"] or "-", r["description"]) for r, v in zip(rows, short)]
+    head = ("name", "value", "unit", "rule", "description")
+    widths = [min(max(len(c[k]) for c in [head, *cells]), cap) for k, cap in enumerate((40, 24, 8, 48))]
+    for c in [head, *cells]:
+        print(("  " + "  ".join(f"{c[k]:{widths[k]}s}" for k in range(4)) + "  " + c[4]).rstrip())
+    for p in sorted(sensor.presets):
+        sets = ", ".join(f"{k}={_param_text(v)}" for k, v in sensor.presets[p].items()) or "(nothing)"
+        print(f"  preset {p}{' (used without --preset)' if p == sensor.preset else ''}: {sets}")
+
+
 def cmd_sensors(a) -> int:
+    if a.name is not None or a.params:
+        names = [a.name] if a.name is not None else list_sensors()
+        for k, n in enumerate(names):
+            if k:
+                print()
+            _print_sensor_params(n)
+        return 0
     for n in list_sensors():
-        cls = sensor_class(n)
-        presets = ", ".join(sorted(cls.presets)) or "-"
-        # the module's first sentence, or the class's where the module holds several sensors (xtion, pepper_xtion)
-        mod = (cls.__module__ and sys.modules[cls.__module__].__doc__ or "").strip()
-        shared = sum(sensor_class(m).__module__ == cls.__module__ for m in list_sensors()) > 1
-        text = (cls.__doc__ or "").strip() if shared and cls.__doc__ else mod
-        first = " ".join(text.split("\n\n")[0].split())
-        sentence = re.split(r"[.]\s+(?=[A-Z])", first)[0].rstrip(".")
-        print(f"{n:14s} presets: {presets:40s} {sentence}")
+        presets = ", ".join(sorted(sensor_class(n).presets)) or "-"
+        print(f"{n:14s} presets: {presets:40s} {_sensor_sentence(n)}")
     for n, why in sensor_status().items():    # registered but not loadable: say so, with the import error
         if why is not None:
             print(f"{n:14s} unavailable: {why}")
@@ -402,6 +490,107 @@ def cmd_compare(a) -> int:
     return 0
 
 
+def cmd_view(a) -> int:
+    """``simsensors view DIR [--save FILE.rrd] [--frames N]``: the dataset in Rerun (the optional 'view' extra)."""
+    if a.frames is not None and a.frames < 1:
+        raise UsageError(f"--frames must be >= 1, got {a.frames}")
+    if a.max_points < 1:
+        raise UsageError(f"--max-points must be >= 1, got {a.max_points}")
+    try:
+        out = view_dataset(a.dir, save=a.save, spawn=a.save is None, frames=a.frames, max_points=a.max_points)
+    except (ViewExtraMissing, ViewError, DatasetError) as e:   # no Rerun, an existing --save file, a bad dataset
+        raise UsageError(str(e)) from None
+    if out is not None:
+        print(f"wrote {out}")
+    return 0
+
+
+def cmd_export(a) -> int:
+    """``simsensors export DIR --format bop|tum|rosbag2 --out OUT [--fps F] [--depth-encoding E]``: a dataset in
+    another ecosystem's format (simsensors.export; docs/formats.md)."""
+    options = {}
+    if a.fps is not None:
+        if a.format == "bop":
+            raise UsageError("--fps has no effect with --format bop (BOP images carry no time stamps)")
+        options["fps"] = a.fps
+    if a.depth_encoding is not None:
+        if a.format != "rosbag2":
+            raise UsageError(f"--depth-encoding applies to --format rosbag2 only (the {a.format} export writes "
+                             f"16-bit PNG depth)")
+        options["depth_encoding"] = a.depth_encoding
+    t0 = time.perf_counter()
+    if not a.quiet:
+        options["progress"] = lambda i, n: print(f"frame {i + 1}/{n} exported; elapsed "
+                                                 f"{_duration(time.perf_counter() - t0)}", flush=True)
+    try:
+        res = export_dataset(a.dir, a.format, a.out, **options)
+    except ExportError as e:       # a bad option, an output that is not new or empty, a bad dataset, no rosbags
+        raise UsageError(str(e)) from None
+    if not a.quiet:
+        note = "" if res.get("rgb") else " (the dataset has no colour images: depth only)"
+        print(f"exported {res['frames']} frame(s) as {a.format} to {res['out']} in "
+              f"{_duration(time.perf_counter() - t0)}{note}")
+    return 0
+
+
+def _size_text(n: int) -> str:
+    """``512 B``, ``3.4 KiB``, ``5.3 MiB``, ``1.2 GiB``."""
+    for unit, k in (("GiB", 1 << 30), ("MiB", 1 << 20), ("KiB", 1 << 10)):
+        if n >= k:
+            return f"{n / k:.1f} {unit}"
+    return f"{n} B"
+
+
+def cmd_cache(a) -> int:
+    """``simsensors cache info|clear [--dir DIR]``: the test kit's render cache (simsensors.dataset.cache).
+    DIR defaults to $SIMSENSORS_CACHE, else $XDG_CACHE_HOME/simsensors, else ~/.cache/simsensors (the pytest
+    plugin's own default is .pytest_cache/d/simsensors: name it with --dir). A directory without the cache's
+    marker is refused untouched; ``clear`` removes the entries only (the marker and anything else stay)."""
+    if a.dir is None:
+        if env_cache_setting()[1]:
+            raise UsageError("the render cache is off (SIMSENSORS_CACHE=off): name a cache directory with --dir DIR")
+        root = default_cache_dir()
+        if not root.exists():
+            print(f"no render cache at {root} yet (0 entries)" if a.action == "info" else
+                  f"no render cache at {root}: nothing to clear")
+            return 0
+    else:
+        root = Path(a.dir).expanduser()
+        if not root.exists():
+            raise UsageError(f"--dir {root}: no such directory")
+    if not root.is_dir() or not is_cache_dir(root):
+        raise UsageError(f"{root} is not a simsensors render cache (no {CACHE_MARKER} marker): refusing to touch it")
+    cache = FrameCache(root)
+    if a.action == "info":
+        i = cache.info()
+        tmp = f"; {_size_text(i['temporary_bytes'])} of unfinished writes" if i["temporary_bytes"] else ""
+        print(f"render cache {root}: {i['entries']} entr{'y' if i['entries'] == 1 else 'ies'}, "
+              f"{_size_text(i['bytes'])}{tmp}")
+    else:
+        r = cache.clear()
+        print(f"removed {r['removed']} entr{'y' if r['removed'] == 1 else 'ies'} ({_size_text(r['bytes'])}) "
+              f"from {root}")
+    return 0
+
+
+# --------------------------------------------------------------------------- generate (docs/generate.md)
+
+
+def cmd_generate(a) -> int:
+    """Run a generation job; the exit code is the number of failed units (at most 100), 0 when none failed."""
+    if a.workers is not None and a.workers < 1:
+        raise UsageError(f"--workers must be >= 1, got {a.workers}")
+    try:
+        res = run_generate_job(a.job, a.out, executor=a.executor, workers=a.workers, address=a.address,
+                               progress=not a.quiet)
+    except (JobError, GenerateError, ExecutorError) as e:
+        raise UsageError(str(e)) from None
+    if not a.quiet:
+        print(f"generated {res['done']}/{res['units']} unit(s) ({res['skipped']} already complete), "
+              f"{res['failed']} failed, into {a.out} in {res['elapsed_s']:.1f} s; index: {res['index']}")
+    return min(int(res["failed"]), 100)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="simsensors", description="Physically rendered depth-camera simulator")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -424,13 +613,22 @@ def build_parser() -> argparse.ArgumentParser:
                    help="frames to capture (default 1; at most the scene's trajectory poses)")
     r.add_argument("--stream", action="store_true",
                    help="capture the frames as one stream (the device's temporal filter runs across them)")
+    pick = r.add_mutually_exclusive_group()
+    pick.add_argument("--stride", type=int, default=None, metavar="K",
+                      help="take every K-th trajectory pose (poses 0, K, 2K, ...; default: the first N poses)")
+    pick.add_argument("--spread", action="store_true",
+                      help="spread the N frames evenly over the whole trajectory (first to last pose)")
     r.add_argument("--param", action="append", metavar="KEY=VALUE",
                    help="sensor parameter override (repeatable; VALUE as JSON, e.g. width=1280)")
     r.add_argument("--out", required=True, help="dataset directory (new, empty, or the same dataset to resume)")
     r.add_argument("--quiet", action="store_true", help="no per-frame progress")
     r.set_defaults(fn=cmd_render)
 
-    s = _sub("sensors", help="list sensors and presets")
+    s = _sub("sensors", help="list sensors and presets; with a NAME or --params: each parameter's value, unit, "
+                              "rule and description")
+    s.add_argument("name", nargs="?", default=None, help="one sensor: list its parameters and presets")
+    s.add_argument("--params", "-v", action="store_true",
+                   help="list every sensor's parameters (value, unit, allowed values, description) and presets")
     s.set_defaults(fn=cmd_sensors)
 
     c = _sub("scenes", help="list built-in scenes")
@@ -486,6 +684,49 @@ def build_parser() -> argparse.ArgumentParser:
                     help="absolute change a value must exceed, in its unit (default 0.1)")
     cp.add_argument("--most", type=int, default=200, help="moved values listed in the HTML (default 200)")
     cp.set_defaults(fn=cmd_compare)
+
+    vw = _sub("view", help="show a dataset in Rerun, or save it as a .rrd recording (needs the 'view' extra)")
+    vw.add_argument("dir", help="dataset directory (`simsensors render --out DIR`)")
+    vw.add_argument("--save", default=None, metavar="FILE.rrd",
+                    help="write the recording to this new .rrd file instead of starting the viewer (an existing "
+                         "file is refused)")
+    vw.add_argument("--frames", type=int, default=None, metavar="N", help="only the first N frames (default all)")
+    vw.add_argument("--max-points", type=int, default=MAX_POINTS, metavar="N",
+                    help=f"at most N world points per frame, an even subsample (default {MAX_POINTS})")
+    vw.set_defaults(fn=cmd_view)
+
+    ex = _sub("export", help="write a dataset as a BOP dataset, a TUM RGB-D sequence or a ROS 2 bag "
+                             "(docs/formats.md)")
+    ex.add_argument("dir", help="dataset directory (`simsensors render --out DIR`)")
+    ex.add_argument("--format", required=True, choices=list(EXPORT_FORMATS), help="the output format")
+    ex.add_argument("--out", required=True, help="output directory (new or empty)")
+    ex.add_argument("--fps", type=float, default=None, metavar="F",
+                    help="tum, rosbag2: frame rate of the time stamps, frame i at i / F seconds (default 30)")
+    ex.add_argument("--depth-encoding", choices=list(DEPTH_ENCODINGS), default=None,
+                    help="rosbag2: depth images as 16UC1 millimetres (default) or 32FC1 metres")
+    ex.add_argument("--quiet", action="store_true", help="no per-frame progress")
+    ex.set_defaults(fn=cmd_export)
+
+    ca = _sub("cache", help="the test kit's render cache: how many frames it holds (info) or empty it (clear); "
+                            "docs/testing.md")
+    ca.add_argument("action", choices=["info", "clear"])
+    ca.add_argument("--dir", default=None, metavar="DIR",
+                    help="the cache directory (default: $SIMSENSORS_CACHE, else $XDG_CACHE_HOME/simsensors or "
+                         "~/.cache/simsensors; the pytest plugin's default is .pytest_cache/d/simsensors)")
+    ca.set_defaults(fn=cmd_cache)
+
+    gn = _sub("generate", help="run a generation job (randomised scenes x sensors) into DIR (docs/generate.md)")
+    gn.add_argument("job", help="job file (TOML) or a shipped job's name (smoke, randomised_demo)")
+    gn.add_argument("--out", required=True, help="output directory (new, empty, or this job's earlier output to "
+                                                 "resume)")
+    gn.add_argument("--executor", choices=list(EXECUTORS), default="local",
+                    help="local process pool (default) or Ray tasks (needs the 'ray' extra)")
+    gn.add_argument("--workers", type=int, default=None, metavar="N",
+                    help="worker processes (local; default: one per CPU core) or Ray CPUs / units in flight")
+    gn.add_argument("--address", default=None, metavar="auto|HOST:PORT",
+                    help="ray: join this running cluster (default: start Ray on this machine, 127.0.0.1)")
+    gn.add_argument("--quiet", action="store_true", help="no per-unit progress lines")
+    gn.set_defaults(fn=cmd_generate)
     return p
 
 

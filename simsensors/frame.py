@@ -12,7 +12,7 @@ from .geometry import backproject, transform_points
 from ._lazy import lazy_getattribute
 from .scene.camera import Intrinsics
 
-__all__ = ["Invalid", "Truth", "Frame"]
+__all__ = ["Invalid", "Provenance", "Truth", "Frame", "erode_mask"]
 
 
 class Invalid(enum.IntFlag):
@@ -35,6 +35,24 @@ class Invalid(enum.IntFlag):
         return [f.name for f in cls if f.value and value & f.value]
 
 
+class Provenance(enum.IntEnum):
+    """Where each pixel's depth value comes from: ``Frame.provenance`` (uint8), ``provenance.png`` in datasets.
+
+    Only ``MEASURED`` depth was measured at that pixel in that frame; every other non-zero code marks depth the
+    device's processing put there without a measurement of its own (what a real device outputs too, which is
+    why the depth map keeps it)."""
+
+    NONE = 0            # no depth (NaN in depth_m; invalid_reason says why)
+    MEASURED = 1        # measured at this pixel in this frame
+    HOLE_FILLED = 2     # filled in by the device's hole filling from neighbouring pixels (e.g. the D415's)
+    TEMPORAL_HELD = 3   # carried over from an earlier frame by the device's temporal filter (persistence)
+    ESTIMATED = 4       # predicted by a learned model from an image, not measured (the monocular estimator)
+
+    @classmethod
+    def describe(cls, value: int) -> str:
+        return cls(int(value)).name
+
+
 @dataclass(eq=False)
 class Truth:
     """Exact ground truth seen by the depth imager (the frame's camera).
@@ -44,6 +62,9 @@ class Truth:
     normals_cam : (H, W, 3) float32 unit normals in the camera frame, facing the camera
     instance_id : (H, W) int32, 0 background, k the k-th scene object (parts of composites after)
     material_id : (H, W) int32, 0 background, else ``simsensors.scene.material_index(name)``
+    surface_id : (H, W) int32, 0 background, else ``1000 * instance_id + k``: which of its object's surfaces
+        the pixel shows (a board's front face, a pocket's floor, one sphere), described in the object's
+        ``truth["surfaces"]`` (:mod:`simsensors.scene.surfaces`)
     """
 
     depth_m: np.ndarray
@@ -51,8 +72,28 @@ class Truth:
     normals_cam: np.ndarray | None = None
     instance_id: np.ndarray | None = None
     material_id: np.ndarray | None = None
+    surface_id: np.ndarray | None = None
 
     __getattribute__ = lazy_getattribute
+
+
+def erode_mask(mask: np.ndarray, px: int = 1) -> np.ndarray:
+    """``mask`` (H, W) bool shrunk by ``px`` pixels (8-neighbourhood: a pixel stays if every pixel within
+    ``px`` in x and y is in the mask; the image border counts as outside). Drops the outline pixels whose
+    footprint straddles an edge (mixed pixels of a real sensor, a noisy sensor's bleeding outline)."""
+    m = np.asarray(mask, dtype=bool)
+    px = int(px)
+    if px < 0:
+        raise ValueError(f"px must be >= 0, got {px}")
+    if px == 0 or not m.any():
+        return m.copy()
+    H, W = m.shape
+    pad = np.pad(m, px, constant_values=False)
+    # a (2 px + 1)^2 box: all inside <=> the box sum equals its size (summed-area table)
+    c = np.pad(np.cumsum(np.cumsum(pad, 0, dtype=np.int64), 1), ((1, 0), (1, 0)))
+    k = 2 * px + 1
+    box = c[k:k + H, k:k + W] - c[:H, k:k + W] - c[k:k + H, :W] + c[:H, :W]
+    return m & (box == k * k)
 
 
 #: the files :meth:`Frame.save_points` writes for a frame without valid points (no vertices)
@@ -77,6 +118,8 @@ class Frame:
     images : named extra images (IR, RGB, amplitude, disparity, ...)
     sensor, preset, seed : what produced the frame
     meta : free-form JSON-serialisable details (timings, parameters)
+    provenance : (H, W) uint8 :class:`Provenance` codes; None when made gives MEASURED where depth is finite
+        and NONE elsewhere (the sensors whose processing invents depth pass their own)
     """
 
     depth_m: np.ndarray
@@ -90,6 +133,7 @@ class Frame:
     preset: str | None = None
     seed: int = 0
     meta: dict = field(default_factory=dict)
+    provenance: np.ndarray | None = None
 
     def __post_init__(self):
         H, W = self.intrinsics.height, self.intrinsics.width
@@ -99,11 +143,40 @@ class Frame:
             raise ValueError(f"depth_m {self.depth_m.shape} and invalid_reason {self.invalid_reason.shape} "
                              f"must match the intrinsics (H, W) = ({H}, {W})")
         self.T_world_cam = np.asarray(self.T_world_cam, dtype=np.float64)
+        finite = np.isfinite(self.depth_m)
+        if self.provenance is None:
+            self.provenance = np.where(finite, np.uint8(Provenance.MEASURED), np.uint8(Provenance.NONE))
+        else:
+            prov = np.asarray(self.provenance)
+            if prov.shape != (H, W):
+                raise ValueError(f"provenance {prov.shape} must match the intrinsics (H, W) = ({H}, {W})")
+            self.provenance = prov.astype(np.uint8)
+            codes = {int(c) for c in Provenance}
+            if not set(np.unique(self.provenance).tolist()) <= codes:
+                raise ValueError(f"provenance holds codes outside {sorted(codes)} (simsensors.frame.Provenance)")
+            if np.any((self.provenance == 0) == finite):
+                raise ValueError("provenance must be NONE (0) exactly where depth_m is NaN")
 
     @property
     def valid(self) -> np.ndarray:
         """``(H, W)`` bool: finite depth."""
         return np.isfinite(self.depth_m)
+
+    def surface_mask(self, surface_id: int, erode_px: int = 0) -> np.ndarray:
+        """(H, W) bool: the pixels whose truth shows surface ``surface_id`` (``truth.surface_id``), eroded by
+        ``erode_px`` pixels (:func:`erode_mask`)."""
+        if self.truth.surface_id is None:
+            raise ValueError("this frame has no per-surface truth (truth.surface_id)")
+        return erode_mask(self.truth.surface_id == int(surface_id), erode_px)
+
+    def within_band(self, mask: np.ndarray | None, band_m: float) -> np.ndarray:
+        """``mask`` (all pixels if None) restricted to the pixels whose measured depth lies within ``band_m``
+        of the truth depth (for noisy sensors: drops the outline pixels that read the background)."""
+        if not band_m >= 0:
+            raise ValueError(f"band_m must be >= 0, got {band_m!r}")
+        err = np.abs(self.depth_m.astype(np.float64) - self.truth.depth_m)
+        m = np.ones(self.depth_m.shape, bool) if mask is None else np.asarray(mask, dtype=bool)
+        return m & np.isfinite(err) & (err <= band_m)
 
     def points_m(self, frame: str = "camera", mask: np.ndarray | None = None) -> np.ndarray:
         """Valid points ``(N, 3)`` float64 in raster order, in the ``"camera"`` or ``"world"`` frame.
@@ -157,4 +230,6 @@ class Frame:
                 "depth_min_m": float(d.min()) if d.size else None,
                 "depth_max_m": float(d.max()) if d.size else None,
                 "mean_error_mm": float(1e3 * err.mean()) if err.size else None,
-                "rmse_mm": float(1e3 * np.sqrt(np.mean(err ** 2))) if err.size else None}
+                "rmse_mm": float(1e3 * np.sqrt(np.mean(err ** 2))) if err.size else None,
+                "provenance_pct": {c.name.lower(): float(100.0 * np.mean(self.provenance == c))
+                                   for c in Provenance if c and np.any(self.provenance == c)}}

@@ -70,7 +70,9 @@ def _contracts():
 def test_every_module_of_the_package_is_under_a_contract():
     """A new top-level module or package must be placed in a layer or among the base modules (and so under
     the Mitsuba rule), or the contracts would not see it."""
-    layers = next(c for c in _contracts() if c["type"] == "layers")["layers"]
+    # a layer may hold independent siblings ("a | b": neither imports the other)
+    layers = [m.strip() for c in _contracts() if c["type"] == "layers" for layer in c["layers"]
+              for m in layer.split("|")]
     base = next(c for c in _contracts() if c["name"].startswith("Base modules"))["source_modules"]
     mitsuba = next(c for c in _contracts() if "Mitsuba" in c["name"])["source_modules"]
     top = sorted(f"simsensors.{m.name}" for m in pkgutil.iter_modules([str(PACKAGE)]))

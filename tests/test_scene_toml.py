@@ -13,7 +13,9 @@ def test_minimum_schema_and_truth(demo_scene):
     board, sphere = demo_scene.objects
     assert (board.kind, sphere.kind) == ("board", "sphere")
     assert (board.instance_id, sphere.instance_id) == (1, 2)
-    assert sphere.truth == {"centre_m": [0.05, 0.02, 0.6], "radius_m": 0.015, "instance_id": 2}
+    assert sphere.truth == {"centre_m": [0.05, 0.02, 0.6], "radius_m": 0.015, "instance_id": 2,
+                            "surfaces": [{"surface_id": 2001, "name": "sphere", "kind": "sphere",
+                                          "centre_m": [0.05, 0.02, 0.6], "radius_m": 0.015, "instance_id": 2}]}
     n = np.array(board.truth["plane"]["normal"])
     np.testing.assert_allclose(n, [-0.5, 0, -np.sqrt(3) / 2], atol=1e-12)  # towards the camera side
     # the front face centre lies on the plane and 9 mm in front of the object centre

@@ -4,13 +4,26 @@ Layout::
 
     DIR/manifest.json            format, package version, code fingerprint, resolved scene, sensor (name,
                                  preset, parameters), seeds, depth PNG scale, frame count
-    DIR/intrinsics.json          Open3D PinholeCameraIntrinsic JSON of the depth images
+    DIR/intrinsics.json          Open3D PinholeCameraIntrinsic JSON of the depth images as written (with a
+                                 device that registers depth to its colour camera: the colour camera's)
+    DIR/models/obj_NNNNNN.ply    each scene object's triangle mesh as rendered (binary PLY, metres, in the
+                                 object's model frame; NNNNNN = its instance id); the manifest's "models"
+                                 lists them with their pose T_world_model, size, SHA-256 and the instance
+                                 ids of their pixels
+    DIR/models/source/           copies of the mesh files the scene and its truth refer to (a ``mesh``
+                                 object's file, the pedal's reference mesh), referred to by relative path
     DIR/frames/000000/
         depth.png                uint16 depth, value * depth_scale_m = metres, 0 = invalid (TUM/BOP style)
         depth_m.npy              float32 z-depth, NaN invalid (lossless)
+        provenance.png           uint8 where each depth value comes from (simsensors.frame.Provenance: 0 no
+                                 depth, 1 measured, 2 hole-filled, 3 temporally held, 4 estimated)
+        rgb.png                  8-bit sRGB colour on the depth image's grid, where the sensor gives colour
+                                 (simsensors.colour.srgb8; the linear float image is image_rgb.npy)
         truth_depth_m.npy        float32 exact z-depth, NaN = no surface
         truth_range_m.npy        float32 exact distance along the pixel ray, NaN = no surface
         truth_normals_cam.npy    float32 (H, W, 3) exact unit normals in the camera frame
+        truth_surface_id.npy     int32 which surface each pixel shows (1000 * instance id + k; the objects'
+                                 truth["surfaces"] describe them)
         instance_id.png          uint16 instance mask (0 = background)
         material_id.png          uint16 material ids
         invalid_reason.png       uint16 Invalid flags
@@ -22,18 +35,19 @@ Layout::
     DIR/.simsensors.lock         the writer's lock (one run at a time); .simsensors.lock.json names the run
                                  holding it (pid, host, start time) while it writes
 
-A directory is a dataset only when its ``manifest.json`` is a JSON object with ``"format":
-"simsensors-dataset/1"``: the writer refuses any other non-empty directory (a web app's ``manifest.json``
-included) and touches nothing in it, and it writes the manifest before anything else, so an interrupted
-run's directory is still recognised. Each frame is written into a temporary directory and renamed into
-place, so a crash never leaves a half-written frame; a re-run skips frames that are complete (all files
-present with the sizes their ``frame.json`` records) and captures missing or damaged ones again (a damaged
-frame directory is kept, renamed to ``frames/.NNNNNN.damaged-K``). A new dataset whose first frame fails or
-is interrupted leaves nothing behind: the run removes exactly the files and directories it created. The
-reader checks every file against its recorded size and hash and raises :class:`DatasetError` naming the
-dataset and the frame for anything missing, truncated or unparsable. The JSON files are strict JSON: a
-non-finite number (e.g. the ideal sensor's ``max_range_m = inf``) is written as the string ``"inf"``,
-``"-inf"`` or ``"nan"``.
+A dataset is self-contained: moved or copied elsewhere it opens with its full truth (the manifest refers to
+its own files by relative path and SHA-256, never to the installation). A directory is a dataset only when its
+``manifest.json`` is a JSON object with ``"format": "simsensors-dataset/1"``: the writer refuses any other
+non-empty directory (a web app's ``manifest.json`` included) and touches nothing in it, and it writes the
+manifest before anything else, so an interrupted run's directory is still recognised. Each frame is written
+into a temporary directory and renamed into place, so a crash never leaves a half-written frame; a re-run
+skips frames that are complete (all files present with the sizes their ``frame.json`` records) and captures
+missing or damaged ones again (a damaged frame directory is kept, renamed to ``frames/.NNNNNN.damaged-K``). A
+new dataset whose first frame fails or is interrupted leaves nothing behind: the run removes exactly the files
+and directories it created. The reader checks every file against its recorded size and hash and raises
+:class:`DatasetError` naming the dataset and the frame for anything missing, truncated or unparsable. The JSON
+files are strict JSON: a non-finite number (e.g. the ideal sensor's ``max_range_m = inf``) is written as the
+string ``"inf"``, ``"-inf"`` or ``"nan"``.
 """
 from __future__ import annotations
 
@@ -52,15 +66,17 @@ import numpy as np
 
 from .._files import (OutputError, create_and_lock, interrupts_deferred, json_default, missing_dirs, read_json_object,
                       remove_empty_dirs, visible_entries)
-from .._optional import cv2
-from ..frame import Frame, Truth
+from .._optional import cv2, trimesh
+from ..colour import srgb8
+from ..frame import Frame, Provenance, Truth
 from ..provenance import code_fingerprint, package_version
 from ..scene.camera import Intrinsics
 from ..scene.loading import scene_from_dict
+from ..scene.models import object_model
 from ..sensors.base import check_seed
 
 __all__ = ["DEPTH_SCALE_M", "FORMAT", "DatasetError", "write_dataset", "open_dataset", "Dataset", "write_frame",
-           "missing_dirs"]
+           "missing_dirs", "trajectory_indices"]
 
 FORMAT = "simsensors-dataset/1"
 # TUM RGB-D convention: 5000 units per metre (0.2 mm steps, up to 13.1 m; the Basler ToF's 13.3 m
@@ -138,7 +154,18 @@ def write_frame(frame: Frame, frame_dir: Path, index: int) -> None:
             _imwrite16(tmp / "instance_id.png", frame.truth.instance_id)
         if frame.truth.material_id is not None:
             _imwrite16(tmp / "material_id.png", frame.truth.material_id)
+        if frame.truth.surface_id is not None:
+            np.save(tmp / "truth_surface_id.npy", np.asarray(frame.truth.surface_id, np.int32))
         _imwrite16(tmp / "invalid_reason.png", frame.invalid_reason)
+        if not cv2.imwrite(str(tmp / "provenance.png"), np.ascontiguousarray(frame.provenance, np.uint8)):
+            raise OSError(f"could not write {frame_dir / 'provenance.png'}")
+        rgb = frame.images.get("rgb")
+        if rgb is not None:
+            if np.shape(rgb)[:2] != frame.depth_m.shape:
+                raise ValueError(f"the colour image {np.shape(rgb)} is not on the depth image's grid "
+                                 f"{frame.depth_m.shape}")
+            if not cv2.imwrite(str(tmp / "rgb.png"), np.ascontiguousarray(srgb8(rgb)[..., ::-1])):   # cv2: BGR
+                raise OSError(f"could not write {frame_dir / 'rgb.png'}")
         if frame.confidence is not None:
             np.save(tmp / "confidence.npy", np.asarray(frame.confidence, np.float32))
         for name, img in frame.images.items():
@@ -150,6 +177,10 @@ def write_frame(frame: Frame, frame_dir: Path, index: int) -> None:
                 "T_world_cam": frame.T_world_cam.tolist(), "depth_scale_m": DEPTH_SCALE_M,
                 "intrinsics": frame.intrinsics.to_dict(), "summary": frame.summary(),
                 "images": sorted(k for k, v in frame.images.items() if v is not None),
+                "provenance_codes": {c.name.lower(): int(c) for c in Provenance},
+                "rgb": ({"file": "rgb.png", "encoding": "sRGB 8-bit (IEC 61966-2-1) of the linear image "
+                         "image_rgb.npy clipped to [0, 1] (simsensors.colour.srgb8)", "registered_to_depth": True}
+                        if rgb is not None else None),
                 "meta": _plain(frame.meta), "files": files}
         _json_dump(meta, tmp / "frame.json")
         tmp.replace(frame_dir)
@@ -286,12 +317,12 @@ def _plan_write(out: Path, manifest: dict, frames: int, stream: bool) -> _Plan:
     problem = _manifest_problem(old)
     if problem:
         raise DatasetError(f"{mpath} is damaged: {problem}; nothing was changed; choose another --out")
-    keys = ("format", "scene", "sensor", "seed")
+    keys = ("format", "scene", "sensor", "seed", "trajectory_indices")
     differs = (any(_strict(old.get(k)) != manifest.get(k) for k in keys)
                or bool(old.get("stream", False)) != bool(stream))
     # frames of another dataset, or of another version of the code, must not mix with these
     if differs:
-        raise DatasetError(f"{out} already holds a different dataset (scene/sensor/seed/stream differ); "
+        raise DatasetError(f"{out} already holds a different dataset (scene/sensor/seed/stream/poses differ); "
                            f"choose another --out")
     if old.get("package_version") != manifest["package_version"]:
         raise DatasetError(f"{out} holds frames written by simsensors {old.get('package_version')}, this "
@@ -302,6 +333,110 @@ def _plan_write(out: Path, manifest: dict, frames: int, stream: bool) -> _Plan:
                            f"{old.get('code_fingerprint')}, this is {manifest['code_fingerprint']}): frames "
                            f"of two codes would mix; choose another --out")
     return _Plan(False, [i in complete for i in range(frames)], damaged, int(old.get("frames", 0)), old)
+
+
+def trajectory_indices(n_poses: int, frames: int, stride: int | None = None, spread: bool = False) -> list[int]:
+    """Which of a trajectory's ``n_poses`` poses ``frames`` frames take: the first ``frames`` (default), every
+    ``stride``-th from the first (``stride``), or ``frames`` poses spread evenly from the first to the last
+    (``spread``: ``round(linspace(0, n_poses - 1, frames))``, all distinct). Raises :class:`DatasetError` when
+    the trajectory is too short for what is asked."""
+    if stride is not None and spread:
+        raise DatasetError("give a stride or spread, not both")
+    if stride is not None and (isinstance(stride, bool) or not isinstance(stride, (int, np.integer)) or stride < 1):
+        raise DatasetError(f"stride must be a whole number >= 1, got {stride!r}")
+    if spread:
+        if frames > n_poses:
+            raise DatasetError(f"cannot spread {frames} frames over {n_poses} trajectory poses (at most one frame "
+                               f"a pose)")
+        if frames == 1:
+            return [0]
+        return [int(i) for i in np.round(np.linspace(0, n_poses - 1, frames)).astype(int)]
+    k = int(stride or 1)
+    need = k * (frames - 1) + 1
+    if need > n_poses:
+        what = f"{frames} frames" + (f" at stride {k}" if k > 1 else "")
+        raise DatasetError(f"the trajectory has {n_poses} poses, {what} need{'s' if frames == 1 else ''} {need}")
+    return list(range(0, need, k))
+
+
+def _mesh_ply(vertices, faces) -> bytes:
+    """Binary little-endian PLY of a triangle mesh (trimesh's exporter, vertices as given: no merging)."""
+    return trimesh.Trimesh(np.asarray(vertices, np.float64), np.asarray(faces, np.int64), process=False).export(
+        file_type="ply", encoding="binary")
+
+
+def _models(scene) -> tuple[list, dict]:
+    """The ``models`` records of the manifest and {relative path: bytes} of the files they name."""
+    records, files = [], {}
+    for obj in scene.objects:
+        m = object_model(obj)
+        data = _mesh_ply(m["vertices_m"], m["faces"])
+        rel = f"models/obj_{int(obj.instance_id):06d}.ply"
+        lo, hi = m["vertices_m"].min(axis=0), m["vertices_m"].max(axis=0)
+        ids = sorted({int(obj.instance_id), *(int(i) for i in obj.part_ids), *np.unique(m["face_instance"]).tolist()})
+        records.append({"instance_id": int(obj.instance_id), "kind": obj.kind, "file": rel, **_file_record(data),
+                        "units": "m", "T_world_model": m["T_world_model"].tolist(),
+                        "n_vertices": int(len(m["vertices_m"])), "n_triangles": int(len(m["faces"])),
+                        "bounds_model_m": [lo.tolist(), hi.tolist()], "instance_ids": ids,
+                        "approximate": bool(m["approximate"])})
+        files[rel] = data
+    return records, files
+
+
+def _localise_files(obj, files: dict, where: str, hashes: bool = False):
+    """``obj`` (the manifest's scene or truth) with every mesh file it names (a ``path`` of a mesh object, a
+    ``mesh_path`` of a truth) replaced by a copy under ``models/source/`` (added to ``files``), named by
+    relative path, with its SHA-256 beside it (``KEY_sha256``) when ``hashes`` (the truth; a scene keeps to
+    the scene-file schema, its copy's name carries the hash)."""
+    if isinstance(obj, list):
+        return [_localise_files(v, files, where, hashes) for v in obj]
+    if not isinstance(obj, dict):
+        return obj
+    out = {}
+    for k, v in obj.items():
+        if k in ("path", "mesh_path") and isinstance(v, str) and Path(v).is_absolute() and Path(v).is_file():
+            try:
+                data = Path(v).read_bytes()
+            except OSError as e:
+                raise DatasetError(f"cannot copy {v} into the dataset ({where}): {e.strerror or e}") from None
+            digest = hashlib.sha256(data).hexdigest()
+            name = Path(v).name
+            stem = name.split(".")[0]
+            rel = f"models/source/{stem}-{digest[:12]}{name[len(stem):]}"
+            files[rel] = data
+            out[k] = rel
+            if hashes:
+                out[f"{k}_sha256"] = digest
+        else:
+            out[k] = _localise_files(v, files, where, hashes)
+    return out
+
+
+def _write_files(out: Path, files: dict, made: list) -> None:
+    """Write the dataset-level files (models) that are missing or differ; a differing one is kept aside
+    (``.NAME.damaged-K``), never overwritten."""
+    for rel, data in files.items():
+        path = out / rel
+        for d in reversed(path.relative_to(out).parents[:-1]):
+            if not (out / d).is_dir():
+                (out / d).mkdir()
+                made.append(out / d)
+        if path.is_file():
+            try:
+                if path.read_bytes() == data:
+                    continue
+            except OSError:
+                pass
+        if os.path.lexists(path):
+            os.replace(path, _aside(path))
+        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+        try:
+            tmp.write_bytes(data)
+            tmp.replace(path)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        made.append(path)
 
 
 def _aside(frame_dir: Path) -> Path:
@@ -323,10 +458,12 @@ def _json_dump_new(obj, path: Path, made: list) -> None:
 
 
 def write_dataset(scene, sensor, out_dir, frames: int = 1, seed: int = 0, progress=None,
-                  stream: bool = False) -> dict:
+                  stream: bool = False, poses: list[int] | None = None) -> dict:
     """Capture ``frames`` frames of ``scene`` with ``sensor`` into ``out_dir``.
 
-    Frame ``i`` uses seed ``seed + i`` and, if the scene has a trajectory, pose ``trajectory[i]``.
+    Frame ``i`` uses seed ``seed + i`` and, if the scene has a trajectory, pose ``trajectory[poses[i]]``;
+    ``poses`` (a list of ``frames`` trajectory indices, e.g. from :func:`trajectory_indices` with a stride or
+    spread) defaults to the first ``frames`` poses. The manifest records them (``trajectory_indices``).
     With ``stream`` the frames are one stream (:meth:`~simsensors.sensors.base.Sensor.capture_stream`:
     the device's temporal filter runs from frame to frame); otherwise each frame is a fresh device.
     Re-running with the same arguments resumes: complete frames are skipped, missing or damaged ones captured
@@ -357,15 +494,32 @@ def write_dataset(scene, sensor, out_dir, frames: int = 1, seed: int = 0, progre
         check_seed(seed + frames - 1, f"seed + frames - 1 (the last frame's seed; seed {seed}, {frames} frames)")
     except ValueError as e:
         raise DatasetError(str(e)) from None
-    if scene.trajectory and frames > len(scene.trajectory):
-        raise DatasetError(f"scene {scene.name!r} has {len(scene.trajectory)} trajectory poses, "
-                           f"asked for {frames} frames")
+    if poses is not None:
+        if not scene.trajectory:
+            raise DatasetError(f"scene {scene.name!r} has no trajectory to take poses from")
+        if (not isinstance(poses, (list, tuple)) or len(poses) != frames
+                or not all(_whole(i) and i < len(scene.trajectory) for i in poses)):
+            raise DatasetError(f"poses must be {frames} trajectory indices in [0, {len(scene.trajectory) - 1}], "
+                               f"got {poses!r}")
+        poses = [int(i) for i in poses]
+    elif scene.trajectory:
+        poses = trajectory_indices(len(scene.trajectory), frames)
+    extra = {}
+    try:
+        # a self-contained dataset: the meshes it renders and the files its scene and truth name, as its own files
+        model_records, extra = _models(scene)
+        scene_dict = _localise_files(scene.to_dict(), extra, "a mesh file of the scene")
+        truth = _localise_files(scene.truth, extra, "a mesh file of the truth", hashes=True)
+    except OSError as e:
+        raise DatasetError(f"cannot build the truth models of scene {scene.name!r}: {e.strerror or e}") from None
+    depth_K = sensor.depth_intrinsics
     manifest = {"format": FORMAT, "package_version": package_version(), "code_fingerprint": code_fingerprint(),
                 "scene_name": scene.name,
-                "scene_source": scene.source, "scene": scene.to_dict(), "truth": scene.truth,
+                "scene_source": scene.source, "scene": scene_dict, "truth": truth, "models": model_records,
                 "sensor": sensor.describe(), "seed": int(seed), "frame_seeds": [int(seed) + i for i in range(frames)],
-                "frames": int(frames), "stream": bool(stream), "depth_png_scale_m": DEPTH_SCALE_M,
-                "depth_png_units_per_m": round(1.0 / DEPTH_SCALE_M)}
+                "frames": int(frames), "stream": bool(stream), "trajectory_indices": poses,
+                "depth_png_scale_m": DEPTH_SCALE_M, "depth_png_units_per_m": round(1.0 / DEPTH_SCALE_M),
+                "intrinsics": depth_K.to_dict()}
     manifest = _plain(manifest)
     try:
         # the directories this run would create (out and its missing parents), deepest first; one that is a
@@ -404,7 +558,8 @@ def write_dataset(scene, sensor, out_dir, frames: int = 1, seed: int = 0, progre
         try:
             # the manifest first: from now on the directory carries the dataset's marker
             _json_dump_new(manifest, mpath, made)
-            _json_dump_new(sensor.intrinsics.to_open3d_json(), out / "intrinsics.json", made)
+            _json_dump_new(depth_K.to_open3d_json(), out / "intrinsics.json", made)
+            _write_files(out, extra, made)
             if not (out / "frames").is_dir():
                 (out / "frames").mkdir()
                 made.append(out / "frames")
@@ -414,7 +569,7 @@ def write_dataset(scene, sensor, out_dir, frames: int = 1, seed: int = 0, progre
         state = {} if stream else None
         last_missing = max((i for i in range(frames) if not done[i]), default=-1)
         for i in range(frames):
-            pose = scene.trajectory[i] if scene.trajectory else None
+            pose = scene.trajectory[poses[i]] if scene.trajectory else None
             if done[i]:
                 skipped += 1
                 if state is not None and sensor.streams_state and i < last_missing:
@@ -423,6 +578,9 @@ def write_dataset(scene, sensor, out_dir, frames: int = 1, seed: int = 0, progre
                     progress(i, frames, "skipped")
                 continue
             frame = sensor.capture(scene, seed=int(seed) + i, pose=pose, stream=state)
+            if frame.intrinsics.to_dict() != depth_K.to_dict():
+                raise DatasetError(f"frame {i}'s depth image has intrinsics {frame.intrinsics.to_dict()}, not the "
+                                   f"{depth_K.to_dict()} the sensor declares (sensor.depth_intrinsics): a bug")
             replaced = None
             try:
                 if os.path.lexists(fdirs[i]):                 # damaged: kept aside, never deleted
@@ -511,7 +669,43 @@ class Dataset:
 
     @property
     def scene(self):
-        return scene_from_dict(self.manifest["scene"], source=f"{self.path}/manifest.json")
+        """The scene, rebuilt from the manifest (mesh files from the dataset's own ``models/source/``)."""
+        return scene_from_dict(self.manifest["scene"], source=f"{self.path}/manifest.json", base_dir=self.path)
+
+    @property
+    def intrinsics(self) -> Intrinsics:
+        """The intrinsics of the depth images (every frame's; ``intrinsics.json``)."""
+        d = self.manifest.get("intrinsics")
+        if isinstance(d, dict):
+            return Intrinsics.from_dict(d)
+        return self[0].intrinsics
+
+    @property
+    def models(self) -> list[dict]:
+        """The manifest's records of the truth meshes in ``models/`` (instance id, file, pose ``T_world_model``,
+        SHA-256, ...); [] for datasets written before models were."""
+        m = self.manifest.get("models", [])
+        return m if isinstance(m, list) else []
+
+    def model_mesh(self, instance_id: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(vertices (V, 3) metres in the model frame, faces (F, 3))`` of the object ``instance_id``, read from
+        ``models/`` and checked against the SHA-256 the manifest records."""
+        rec = next((r for r in self.models if isinstance(r, dict) and r.get("instance_id") == int(instance_id)),
+                   None)
+        if rec is None:
+            raise DatasetError(f"dataset {self.path} has no model of instance {instance_id} "
+                               f"(models: {[r.get('instance_id') for r in self.models if isinstance(r, dict)]})")
+        f = self.path / str(rec.get("file", ""))
+        try:
+            data = f.read_bytes()
+        except OSError as e:
+            raise DatasetError(f"dataset {self.path}: model {rec.get('file')} cannot be read "
+                               f"({e.strerror or e})") from None
+        if hashlib.sha256(data).hexdigest() != rec.get("sha256"):
+            raise DatasetError(f"dataset {self.path}: model {rec.get('file')} is damaged (its SHA-256 is not the "
+                               f"one the manifest records)")
+        m = trimesh.load(io.BytesIO(data), file_type="ply", process=False, force="mesh")
+        return np.asarray(m.vertices, np.float64), np.asarray(m.faces, np.int64)
 
 
 # the files every frame has (datasets written before frame.json recorded its files: the others where present)
@@ -588,14 +782,16 @@ def _read_frame(root: Path, i: int) -> Frame:
         return img
 
     inst, mat = png16("instance_id.png"), png16("material_id.png")
+    prov = png16("provenance.png")          # None in datasets written before provenance existed
     try:
         K = Intrinsics.from_dict(meta["intrinsics"])
         truth = Truth(npy("truth_depth_m.npy"), npy("truth_range_m.npy"), npy("truth_normals_cam.npy"),
                       inst.astype(np.int32) if inst is not None else None,
-                      mat.astype(np.int32) if mat is not None else None)
+                      mat.astype(np.int32) if mat is not None else None, npy("truth_surface_id.npy"))
         return Frame(npy("depth_m.npy"), png16("invalid_reason.png"), K, np.asarray(meta["T_world_cam"]), truth,
                      confidence=npy("confidence.npy"), images={n: npy(f"image_{n}.npy") for n in images},
-                     sensor=meta["sensor"], preset=meta["preset"], seed=meta["seed"], meta=meta.get("meta", {}))
+                     sensor=meta["sensor"], preset=meta["preset"], seed=meta["seed"], meta=meta.get("meta", {}),
+                     provenance=prov)
     except DatasetError:
         raise
     except (KeyError, TypeError, ValueError, AttributeError) as e:

@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..frame import Frame, Invalid, Truth
+from ..frame import Frame, Invalid, Provenance, Truth
 from ..geometry import invert_transform, pixel_rays_cam, register_depth, rigid_transform_problem
 from ..metrology.registration import Similarity, scaled_icp, similarity_from_correspondences
 from ..scene.camera import Intrinsics
@@ -239,7 +239,11 @@ class FusionResult:
         reason = np.where(self.valid, 0, int(Invalid.NO_RETURN)).astype(np.uint16)
         T = np.eye(4) if self.T_world_cam is None else self.T_world_cam
         truth = self.truth if self.truth is not None else Truth(np.full(self.depth_m.shape, np.nan, np.float32))
-        f = Frame(self.depth_m, reason, self.intrinsics, T, truth, sensor=self.method,
+        # the depth sensor's points are its measurements; the monocular ones are predictions
+        prov = np.select([self.source == int(Source.DEPTH), self.source == int(Source.MONOCULAR)],
+                         [np.uint8(Provenance.MEASURED), np.uint8(Provenance.ESTIMATED)], np.uint8(Provenance.NONE))
+        prov = np.where(np.isfinite(self.depth_m), np.maximum(prov, np.uint8(Provenance.MEASURED)), 0)
+        f = Frame(self.depth_m, reason, self.intrinsics, T, truth, sensor=self.method, provenance=prov,
                   meta={"fusion": {"alignment": self.alignment.as_dict(), "params": self.params,
                                    "timings_s": self.timings_s,
                                    "source_share": {s.name.lower(): self.share(s) for s in Source}}})

@@ -49,6 +49,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .._optional import open3d as o3d
+from ..scene.models import primitives_mesh
 from .fits import _as_points, _check_positive, _check_rng
 from .measures import DistanceStats, point_to_mesh_distance, sample_mesh_surface
 from .registration import apply_transform, icp
@@ -88,60 +89,6 @@ LOW_FITNESS = 0.3            # an ICP step with fewer overlapping points than th
 
 
 # --------------------------------------------------------------------------- meshes of scene objects
-
-
-def _unit_box():
-    v = np.array([[x, y, z] for x in (-1.0, 1.0) for y in (-1.0, 1.0) for z in (-1.0, 1.0)])
-    # outward-wound triangles of the cube [-1, 1]^3 (vertex index = 4 x + 2 y + z over {0, 1})
-    f = np.array([
-        [0, 1, 3], [0, 3, 2],  # x = -1
-        [4, 6, 7], [4, 7, 5],  # x = +1
-        [0, 4, 5], [0, 5, 1],  # y = -1
-        [2, 3, 7], [2, 7, 6],  # y = +1
-        [0, 2, 6], [0, 6, 4],  # z = -1
-        [1, 5, 7], [1, 7, 3],  # z = +1
-    ])
-    return v, f
-
-
-def primitives_mesh(primitives, sphere_resolution: int = 40):
-    """Triangles of render primitives, world frame.
-
-    Parameters
-    ----------
-    primitives : iterable of :class:`~simsensors.scene.objects.Primitive`
-    sphere_resolution : int
-        Tessellation of analytic spheres (Open3D ``create_sphere`` resolution).
-
-    Returns
-    -------
-    vertices : (V, 3) float64, metres
-    faces : (F, 3) int64
-    face_instance : (F,) int64
-        Instance id of the primitive each triangle comes from.
-    """
-    vs, fs, ids = [], [], []
-    n = 0
-    for p in primitives:
-        if p.shape == "box":
-            v, f = _unit_box()
-            v = v @ p.to_world[:3, :3].T + p.to_world[:3, 3]
-        elif p.shape == "mesh":
-            v = np.asarray(p.vertices_m, dtype=np.float64) @ p.to_world[:3, :3].T + p.to_world[:3, 3]
-            f = np.asarray(p.faces, dtype=np.int64)
-        elif p.shape == "sphere":
-            s = o3d.geometry.TriangleMesh.create_sphere(radius=float(p.radius_m), resolution=sphere_resolution)
-            v = np.asarray(s.vertices) + np.asarray(p.centre_m, dtype=np.float64)
-            f = np.asarray(s.triangles, dtype=np.int64)
-        else:
-            raise ValueError(f"unknown primitive shape {p.shape!r}")
-        vs.append(v)
-        fs.append(f + n)
-        ids.append(np.full(f.shape[0], int(p.instance_id), dtype=np.int64))
-        n += v.shape[0]
-    if not vs:
-        raise ValueError("no primitives given")
-    return np.concatenate(vs), np.concatenate(fs), np.concatenate(ids)
 
 
 def object_mesh(obj):

@@ -32,8 +32,10 @@ from pathlib import Path
 import numpy as np
 
 from .._optional import manifold3d as mf, scipy_optimize
+from ..resources import data_dir
 from .materials import get_material, list_materials
 from .objects import Primitive, SceneObject, _box_primitive, register_kind
+from .surfaces import SURFACE_STRIDE, box_surfaces, plane_surface
 
 __all__ = ["FLIP", "HOLDER_HEIGHTS_MM", "HOLDER_DISTANCES_MM", "SPHERE_SETS", "solve_holder_layout",
            "holder_layout", "SphereHolder", "CutoutCuboid", "PedalParams", "PedalModel", "build_pedal",
@@ -48,8 +50,9 @@ PEDAL_MESH_FILE = "pedal_reference.ply"
 
 
 def artefacts_dir() -> Path:
-    """The repository's ``artefacts/`` folder (reference meshes, solved layouts)."""
-    return Path(__file__).resolve().parents[2] / "artefacts"
+    """The folder of the artefacts' data files (reference meshes, solved layouts): the repository's
+    ``artefacts/``, shipped inside the package (:func:`simsensors.resources.data_dir`)."""
+    return data_dir("artefacts")
 
 
 def _plane(normal, point) -> dict:
@@ -292,7 +295,34 @@ class SphereHolder(SceneObject):
                 "base_plane": _plane(T[:3, :3] @ np.array([0.0, 0.0, 1.0]), T[:3, 3]),
                 "plate_size_m": list(self._plate_size_m()),
                 "T_world_obj": T.tolist(), "body_instance_id": self.instance_id,
-                "part_ids": [int(i) for i in ids], "instance_id": self.instance_id}
+                "part_ids": [int(i) for i in ids], "instance_id": self.instance_id, "surfaces": self.surfaces()}
+
+    def surfaces(self):
+        """The base plate's faces (its top is the base plane), each post's side and top, each sphere."""
+        T = self.T_model
+        Lx, Ly, t = self._plate_size_m()
+        # the plate in the object frame (up = -z): its top face is the -z face
+        out = box_surfaces(self.T_world_obj, (0.0, 0.0, -t / 2), (Lx, Ly, t), self.instance_id,
+                           names={"-z": "plate top", "+z": "plate bottom", "-x": "plate side -x",
+                                  "+x": "plate side +x", "-y": "plate side -y", "+y": "plate side +y"})
+        up = T[:3, :3] @ np.array([0.0, 0.0, 1.0])
+        xy = self._seats_xy_m()
+        k = len(out) + 1
+        for j, top in enumerate(self._rim_heights_m()):
+            mid = _xform(T, [[xy[j, 0], xy[j, 1], (t + top) / 2]])[0]
+            out.append({"surface_id": SURFACE_STRIDE * int(self.instance_id) + k, "name": f"post S{j + 1} side",
+                        "kind": "cylinder", "point_m": mid.tolist(), "axis": up.tolist(),
+                        "radius_m": float(self.post_radius_m), "half_length_m": float((top - t) / 2),
+                        "instance_id": int(self.instance_id)})
+            cap = _xform(T, [[xy[j, 0], xy[j, 1], top]])[0]
+            out.append(plane_surface(k + 1, self.instance_id, f"post S{j + 1} top", up, cap,
+                                     (T[:3, 0], T[:3, 1]), (self.post_radius_m, self.post_radius_m)))
+            k += 2
+        c = _xform(T, self._sphere_centres_model())
+        for j, (iid, r) in enumerate(zip(self._sphere_ids(), self._radii())):
+            out.append({"surface_id": SURFACE_STRIDE * int(iid) + 1, "name": f"sphere S{j + 1}", "kind": "sphere",
+                        "centre_m": c[j].tolist(), "radius_m": float(r), "instance_id": int(iid)})
+        return out
 
     @property
     def top_height_m(self) -> float:
@@ -411,7 +441,30 @@ class CutoutCuboid(SceneObject):
                            "instance_id": pid},
                 "base_plane": _plane(up, T[:3, 3]),
                 "T_world_obj": T.tolist(), "body_instance_id": self.instance_id, "part_ids": [pid],
-                "instance_id": self.instance_id}
+                "instance_id": self.instance_id, "surfaces": self.surfaces()}
+
+    def surfaces(self):
+        """The block's six outer faces (the top one with the pocket's opening) and the pocket's floor and four
+        walls (their normals point into the pocket)."""
+        T = self.T_model
+        sx, sy, sz = self.size_m
+        w, l = self.pocket_m
+        d = self.pocket_depth_m
+        pid = int(self.part_ids[0]) if self.part_ids else 0
+        out = box_surfaces(T, (0.0, 0.0, sz / 2), (sx, sy, sz), self.instance_id,
+                           names={"+z": "top", "-z": "bottom", "-x": "side -x", "+x": "side +x", "-y": "side -y",
+                                  "+y": "side +y"})
+        R = T[:3, :3]
+        ex, ey, ez = R[:, 0], R[:, 1], R[:, 2]
+        pocket = [plane_surface(1, pid, "pocket floor", ez, _xform(T, [[0.0, 0.0, sz - d]])[0], (ex, ey),
+                                (w / 2, l / 2))]
+        zc = sz - d / 2
+        for k, (name, n, c, ax, h) in enumerate((
+                ("pocket wall -x", ex, (-w / 2, 0.0), ey, l / 2), ("pocket wall +x", -ex, (w / 2, 0.0), ey, l / 2),
+                ("pocket wall -y", ey, (0.0, -l / 2), ex, w / 2), ("pocket wall +y", -ey, (0.0, l / 2), ex, w / 2)),
+                start=2):
+            pocket.append(plane_surface(k, pid, name, n, _xform(T, [[c[0], c[1], zc]])[0], (ax, ez), (h, d / 2)))
+        return out + pocket
 
     def local_bounds(self):
         sx, sy, sz = self.size_m
@@ -623,7 +676,7 @@ class Pedal(SceneObject):
                 "bounds_model_m": [lo.tolist(), hi.tolist()], "n_triangles": int(len(m.faces)),
                 "base_plane": _plane(self.T_model[:3, :3] @ np.array([0.0, 0.0, 1.0]), self.T_model[:3, 3]),
                 "params_mm": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(PedalParams()).items()},
-                "instance_id": self.instance_id}
+                "instance_id": self.instance_id, "surfaces": self.surfaces()}
 
     def local_bounds(self):
         m = self.model()
@@ -687,7 +740,13 @@ class BoardSupport(SceneObject):
     @property
     def truth(self) -> dict:
         return {"boxes_obj_m": [{"centre_m": list(c), "size_m": list(s)} for c, s in self._boxes()],
-                "R_world_obj": self.R.tolist(), "instance_id": self.instance_id}
+                "R_world_obj": self.R.tolist(), "instance_id": self.instance_id, "surfaces": self.surfaces()}
+
+    def surfaces(self):
+        out = []
+        for j, (c, s) in enumerate(self._boxes()):
+            out += box_surfaces(self.T_world_obj, c, s, self.instance_id, first_k=1 + 6 * j, prefix=f"box {j + 1} ")
+        return out
 
     def local_bounds(self):
         c = np.array([b[0] for b in self._boxes()])

@@ -1,7 +1,32 @@
 """Scene errors that name the file, the object and the field."""
 from __future__ import annotations
 
-__all__ = ["SceneError", "FieldError"]
+import difflib
+
+__all__ = ["SceneError", "FieldError", "close_match", "did_you_mean", "with_suggestions"]
+
+
+def close_match(word, choices, cutoff: float = 0.6, by=str) -> str | None:
+    """The one of ``choices`` closest to ``word`` (:func:`difflib.get_close_matches` on ``by`` of each, e.g. a
+    file's stem), or None: what a typo probably meant. The one place the package guesses a mistyped name
+    (sensors, presets, parameters, scenes, scene keys and values)."""
+    choices = list(choices)
+    keys = [by(c) for c in choices]
+    close = difflib.get_close_matches(by(word), keys, n=1, cutoff=cutoff)
+    return choices[keys.index(close[0])] if close else None
+
+
+def did_you_mean(word, choices, by=str) -> str:
+    """``" (did you mean 'x'?)"`` for the choice closest to ``word`` (:func:`close_match`), or ``""`` when none
+    is close."""
+    close = close_match(word, choices, by=by)
+    return f" (did you mean {close!r}?)" if close is not None else ""
+
+
+def with_suggestions(words, choices) -> str:
+    """``words`` joined by commas, each followed by its :func:`did_you_mean` hint: ``"nosie (did you mean
+    'noise'?), foo"``."""
+    return ", ".join(f"{w}{did_you_mean(w, choices)}" for w in words)
 
 
 class SceneError(ValueError):

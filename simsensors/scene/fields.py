@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from ..geometry import MAX_COORDINATE_M
-from .errors import SceneError
+from .errors import SceneError, close_match, did_you_mean, with_suggestions
 
 __all__ = ["Table", "REQUIRED"]
 
@@ -46,6 +46,9 @@ class Table:
             raise SceneError(f"expected a table, got {type(data).__name__}", source, where)
         self.data, self.source, self.where = data, source, where
         self._seen: set[str] = set()
+        #: the keys this table's kind takes (an object kind's fields), where the reader knows them: a missing
+        #: required key's message names a present key close to it as a typo only if it is none of these
+        self.fields: frozenset[str] = frozenset()
 
     def error(self, message: str, field: str | None = None) -> SceneError:
         return SceneError(message, self.source, self.where, field)
@@ -57,7 +60,10 @@ class Table:
         self._seen.add(name)
         if name not in self.data:
             if default is REQUIRED:
-                raise self.error("missing required field", name)
+                # a key not read yet and no field of the kind, close to the missing one: name it as the typo
+                typo = close_match(name, [k for k in self.data
+                                          if isinstance(k, str) and k not in self._seen and k not in self.fields])
+                raise self.error("missing required field" + (f" (found {typo!r}: a typo?)" if typo else ""), name)
             return default, False
         return self.data[name], True
 
@@ -129,7 +135,8 @@ class Table:
         if not isinstance(v, str):
             raise self.error(f"expected a string, got {v!r}", name)
         if choices is not None and v not in choices:
-            raise self.error(f"unknown value {v!r}; expected one of: {', '.join(sorted(choices))}", name)
+            raise self.error(f"unknown value {v!r}{did_you_mean(v, choices)}; expected one of: "
+                             f"{', '.join(sorted(choices))}", name)
         return v
 
     def boolean(self, name: str, default=REQUIRED) -> bool:
@@ -141,4 +148,5 @@ class Table:
     def done(self) -> None:
         unknown = sorted(set(self.data) - self._seen)
         if unknown:
-            raise self.error(f"unknown field(s): {', '.join(unknown)}", unknown[0])
+            # every key the readers asked for is in _seen: the keys this table takes
+            raise self.error(f"unknown field(s): {with_suggestions(unknown, sorted(self._seen))}", unknown[0])

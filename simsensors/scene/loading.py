@@ -1,14 +1,16 @@
 """Scene loading: TOML files, TOML strings, plain dicts and built-in names, with strict validation."""
 from __future__ import annotations
 
+import dataclasses
 import tomllib
 from pathlib import Path
 
 import numpy as np
 
 from ..geometry import MAX_COORDINATE_M, camera_pose_problem, look_at
+from ..resources import data_dir
 from . import studies
-from .errors import FieldError, SceneError
+from .errors import FieldError, SceneError, did_you_mean
 from .fields import Table
 from .objects import ParseContext, object_class, object_kinds
 from .scene import LIGHT_FIELDS, LIGHT_KINDS, CameraPose, Light, Scene
@@ -17,8 +19,9 @@ __all__ = ["load_scene", "scene_from_toml", "scene_from_dict", "list_scenes", "s
 
 
 def scenes_dir() -> Path:
-    """The repository's ``scenes/`` folder of hand-written scene files."""
-    return Path(__file__).resolve().parents[2] / "scenes"
+    """The folder of the built-in hand-written scene files (the repository's ``scenes/``, shipped inside the
+    package: :func:`simsensors.resources.data_dir`)."""
+    return data_dir("scenes")
 
 
 def _generated() -> dict:
@@ -47,7 +50,11 @@ def load_scene(path_or_name) -> Scene:
         if p.is_dir():
             raise SceneError("is a directory, not a scene file", s)
         if not p.is_file():
-            raise SceneError("file not found", s)
+            try:     # a scene file beside it whose name is close (by stem: every such name ends in .toml)
+                near = sorted(q.name for q in p.parent.glob("*.toml")) if p.parent.is_dir() else []
+            except OSError:
+                near = []
+            raise SceneError(f"file not found{did_you_mean(p.name, near, by=lambda n: Path(n).stem)}", s)
         return scene_from_toml(_read_text(p, s), source=s, base_dir=p.parent)
     gen = _generated()
     if s in gen:
@@ -57,7 +64,8 @@ def load_scene(path_or_name) -> Scene:
         return scene_from_toml(_read_text(f, str(f)), source=str(f), base_dir=f.parent)
     if p.is_dir():
         raise SceneError("is a directory, not a scene file (a .toml file) or a built-in scene name", s)
-    raise SceneError("no such scene file or built-in scene name (see `simsensors scenes`)", s)
+    raise SceneError(f"no such scene file or built-in scene name{did_you_mean(s, list_scenes())} "
+                     f"(see `simsensors scenes`)", s)
 
 
 def _read_text(p: Path, source: str) -> str:
@@ -127,6 +135,7 @@ def _objects(raw, ctx):
         kind = t.string("kind", choices=kinds)
         t.where = f"objects[{i}] (kind '{kind}')"
         cls = object_class(kind)
+        t.fields = frozenset(f.name for f in dataclasses.fields(cls))
         try:
             obj = cls.from_table(t, ctx)
         except SceneError:

@@ -21,10 +21,12 @@ from typing import ClassVar
 import numpy as np
 
 from ..geometry import rotation_xyz_deg
+from ..resources import data_dir
 from .errors import FieldError
 from .fields import Table
 from .materials import get_material, list_materials
 from .mesh_files import check_mesh, read_mesh_file
+from .surfaces import SURFACE_STRIDE, box_surfaces
 
 __all__ = ["Primitive", "SceneObject", "Board", "Box", "Sphere", "Mesh", "register_kind",
            "object_kinds", "object_class", "ParseContext"]
@@ -131,6 +133,12 @@ class SceneObject:
         """``(2, 3)`` min/max corners in the object frame."""
         raise NotImplementedError
 
+    def surfaces(self) -> list[dict]:
+        """The object's surfaces in world coordinates (:mod:`simsensors.scene.surfaces`; also
+        ``truth["surfaces"]``). The base: one free-form surface (kind ``mesh``) of the whole object."""
+        return [{"surface_id": SURFACE_STRIDE * int(self.instance_id) + 1, "name": "surface", "kind": "mesh",
+                 "instance_id": int(self.instance_id)}]
+
     def corners_world(self) -> np.ndarray:
         lo, hi = self.local_bounds()
         c = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
@@ -196,7 +204,14 @@ class Box(SceneObject):
     @property
     def truth(self) -> dict:
         return {"centre_m": list(self.position_m), "size_m": list(self.size_m),
-                "R_world_obj": self.R.tolist(), "instance_id": self.instance_id}
+                "R_world_obj": self.R.tolist(), "instance_id": self.instance_id, "surfaces": self.surfaces()}
+
+    #: names of the faces (object-frame outward normal -> name)
+    FACE_NAMES: ClassVar[dict] = {}
+
+    def surfaces(self):
+        return box_surfaces(self.T_world_obj, (0.0, 0.0, 0.0), self.size_m, self.instance_id,
+                            names=self.FACE_NAMES)
 
     def local_bounds(self):
         h = np.asarray(self.size_m) / 2
@@ -215,6 +230,8 @@ class Board(Box):
     towards -z (a camera at the origin). Truth gives the plane of that front face."""
 
     size_m: tuple = (0.8, 0.6, 0.018)
+    FACE_NAMES: ClassVar[dict] = {"-z": "front", "+z": "back", "-x": "side -x", "+x": "side +x",
+                                  "-y": "side -y", "+y": "side +y"}
 
     @property
     def front_normal(self) -> np.ndarray:
@@ -230,7 +247,7 @@ class Board(Box):
         c = self.front_centre_m
         return {"plane": {"normal": n.tolist(), "offset_m": float(n @ c)},
                 "front_centre_m": c.tolist(), "size_m": list(self.size_m),
-                "R_world_obj": self.R.tolist(), "instance_id": self.instance_id}
+                "R_world_obj": self.R.tolist(), "instance_id": self.instance_id, "surfaces": self.surfaces()}
 
 
 @register_kind("sphere")
@@ -258,7 +275,12 @@ class Sphere(SceneObject):
     @property
     def truth(self) -> dict:
         return {"centre_m": list(self.position_m), "radius_m": self.radius_m,
-                "instance_id": self.instance_id}
+                "instance_id": self.instance_id, "surfaces": self.surfaces()}
+
+    def surfaces(self):
+        return [{"surface_id": SURFACE_STRIDE * int(self.instance_id) + 1, "name": "sphere", "kind": "sphere",
+                 "centre_m": [float(x) for x in self.position_m], "radius_m": float(self.radius_m),
+                 "instance_id": int(self.instance_id)}]
 
     def local_bounds(self):
         r = self.radius_m
@@ -315,7 +337,8 @@ class Mesh(SceneObject):
     def truth(self) -> dict:
         lo, hi = self.local_bounds()
         return {"mesh_path": str(self.path), "scale": self.scale, "T_world_obj": self.T_world_obj.tolist(),
-                "bounds_obj_m": [lo.tolist(), hi.tolist()], "instance_id": self.instance_id}
+                "bounds_obj_m": [lo.tolist(), hi.tolist()], "instance_id": self.instance_id,
+                "surfaces": self.surfaces()}
 
     def local_bounds(self):
         v, _ = self._load()
@@ -332,10 +355,7 @@ class Mesh(SceneObject):
         rel = t.string("path")
         p = Path(rel)
         if not p.is_absolute():
-            cand = [ctx.base_dir / p, _repo_root() / "artefacts" / p]
+            cand = [ctx.base_dir / p, data_dir("artefacts") / p]
             p = next((c for c in cand if c.is_file()), cand[0])
         return cls(path=str(p), scale=t.number("scale", default=1.0, positive=True), **kw)
 
-
-def _repo_root() -> Path:
-    return Path(__file__).resolve().parents[2]

@@ -7,9 +7,9 @@ leaves it out and :func:`sensor_status` says why.
 """
 from __future__ import annotations
 
-import difflib
 import importlib
 
+from ..scene.errors import did_you_mean
 from .base import Sensor
 
 __all__ = ["list_sensors", "make_sensor", "Sensor", "register_sensor", "sensor_class", "sensor_status",
@@ -84,9 +84,8 @@ def sensor_class(name: str) -> type:
     """The :class:`Sensor` subclass registered as ``name``. Raises ValueError for a name nobody registered and
     :class:`SensorUnavailableError` (chained to the import error) for one whose module cannot be loaded."""
     if name not in _REGISTRY:
-        close = difflib.get_close_matches(str(name), list(_REGISTRY), n=1)
-        hint = f" (did you mean {close[0]!r}?)" if close else ""
-        raise ValueError(f"unknown sensor {name!r}{hint}; available: {', '.join(list_sensors())}")
+        raise ValueError(f"unknown sensor {name!r}{did_you_mean(name, list(_REGISTRY))}; available: "
+                         f"{', '.join(list_sensors())}")
     return _load(name)
 
 

@@ -19,28 +19,37 @@ rule) before anything is rendered; what needs more than one field's rule goes in
 """
 from __future__ import annotations
 
+import ast
 import dataclasses
 import functools
+import inspect
+import io
 import math
 import os
 import resource
+import textwrap
 import time
+import tokenize
 import typing
 from typing import ClassVar
 
 import numpy as np
 
+from .._lazy import raw
 from ..frame import Frame
 from ..geometry import MAX_COORDINATE_M, camera_pose_problem, rigid_transform_problem
 from ..render import render
 from ..render.request import TRUTH_CHANNELS, RenderRequest
 from ..scene.camera import MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE_PX, image_size_problem
+from ..scene.errors import did_you_mean, with_suggestions
 from ..scene.loading import object_containing
 from ..scene.scene import Scene
+from ..scene.surfaces import surface_ids
 
 __all__ = ["Sensor", "seed_sequence", "check_seed", "Rule", "RULE_KEY", "rule", "finite", "positive", "non_negative",
            "at_least", "count", "in_range", "unit_interval", "open_unit", "percent", "fov", "one_of", "vector",
            "image_side", "samples", "pixels", "iterations", "MAX_ITERATIONS", "field_rules", "rule_problems",
+           "UNIT_SUFFIXES", "param_unit", "field_comments", "param_listing",
            "check_rules", "check_image_size", "MAX_PARAMETER",
            "MAX_IMAGE_SIDE_PX", "MAX_IMAGE_PIXELS", "MAX_SPP", "available_memory_bytes"]
 
@@ -445,6 +454,106 @@ def check_rules(obj, owner: str | None = None) -> None:
         raise ValueError(f"{owner or cls.__name__}: parameter value(s) out of range: {'; '.join(bad)}")
 
 
+# ---------------------------------------------------------------------------------------------------
+# the parameter listing (``simsensors sensors NAME``): each field's value, unit, rule and its own comment
+
+#: unit suffixes of parameter names (docs/conventions.md, "Units"): the one place a unit is read off a name
+#: (``_<a>_per_<b>``: a / b, ``pattern_px_per_deg`` -> px/deg); a field's :class:`Rule` ``unit`` wins over it
+UNIT_SUFFIXES = (("_w_sr", "W/sr"), ("_mhz", "MHz"), ("_pct", "%"), ("_deg", "deg"), ("_rad", "rad"),
+                 ("_mm", "mm"), ("_px", "px"), ("_ms", "ms"), ("_us", "us"), ("_ns", "ns"), ("_m", "m"),
+                 ("_s", "s"), ("_e", "e-"), ("_w", "W"))
+
+
+def param_unit(name: str, r: Rule | None = None) -> str:
+    """The unit of the parameter ``name``: its rule's ``unit`` where it states one, else the one its name's
+    suffix gives (:data:`UNIT_SUFFIXES`: ``baseline_m`` -> ``m``, ``full_well_e`` -> ``e-``,
+    ``disparity_units_per_px`` -> ``1/px``), else ``""`` (dimensionless or a count)."""
+    if r is not None and r.unit:
+        return r.unit
+    head, per, tail = name.rpartition("_per_")
+    if per:
+        below = param_unit("_" + tail)
+        if below:
+            return f"{param_unit(head) or '1'}/{below}"
+    return next((unit for suffix, unit in UNIT_SUFFIXES if name.endswith(suffix)), "")
+
+
+@functools.lru_cache(maxsize=None)
+def field_comments(cls: type) -> dict:
+    """``{field: comment}`` of the dataclass ``cls`` (and the dataclasses it derives from): the comment at the end
+    of each field's line (``width: int = count(640)  # ...``) and the comment lines indented under it. The
+    comment blocks above fields (sources, tried and reverted) are not descriptions and are left out; so is
+    everything where the source cannot be read (a frozen installation)."""
+    out: dict = {}
+    for klass in reversed(cls.__mro__):            # a subclass's comment wins over its base's
+        if not dataclasses.is_dataclass(klass):
+            continue
+        try:
+            src = textwrap.dedent("".join(inspect.getsourcelines(klass)[0]))
+            body = ast.parse(src).body[0].body
+            comments = {}                          # line -> (column, text, whether the line holds only it)
+            for tok in tokenize.generate_tokens(io.StringIO(src).readline):
+                if tok.type == tokenize.COMMENT:
+                    comments[tok.start[0]] = (tok.start[1], tok.string.lstrip("#").strip(),
+                                              tok.line.lstrip().startswith("#"))
+        except (OSError, TypeError, SyntaxError, tokenize.TokenError, IndexError, AttributeError):
+            continue
+        for node in body:
+            if not (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)):
+                continue
+            own = [ln for ln in range(node.lineno, node.end_lineno + 1) if ln in comments and not comments[ln][2]]
+            if not own:
+                continue
+            parts = [comments[ln][1] for ln in own]
+            ln = node.end_lineno + 1
+            # the comment goes on in comment lines indented beyond the field (a block at the field's own
+            # indentation belongs to the next field)
+            while ln in comments and comments[ln][2] and comments[ln][0] > node.col_offset:
+                parts.append(comments[ln][1])
+                ln += 1
+            out[node.target.id] = " ".join(p for p in parts if p)
+    return out
+
+
+def param_listing(Params: type, values: dict | None = None) -> list[dict]:
+    """One dict per field of the parameter dataclass ``Params``, in field order: ``name``, ``value`` (from
+    ``values``, else the field's default; None where it has none), ``unit`` (:func:`param_unit`), ``rule`` (the
+    values it may take, in words: its :class:`Rule`, ``true or false``, ``a string``, ``a table of <Class>
+    fields``) and ``description`` (the field's comment in the source, :func:`field_comments`; ``""`` where it has
+    none). What ``simsensors sensors NAME`` prints."""
+    comments = field_comments(Params)
+    rows = []
+    for f, r in field_rules(Params):
+        if values is not None and f.name in values:
+            value = values[f.name]
+        elif f.default is not dataclasses.MISSING:
+            value = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            value = f.default_factory()
+        else:
+            value = None
+        example = f.default if f.default is not dataclasses.MISSING and f.default is not None else (
+            _hint_example(Params, f) if f.default is None else value)
+        nested = _nested_dataclass(Params, f)
+        if r is not None:
+            text = r.text()
+        elif nested is not None:
+            text = f"a table of {nested.__name__} fields"
+        elif isinstance(example, bool):
+            text = "true or false"
+        elif isinstance(example, str):
+            text = "a string"
+        elif _is_number(example):
+            text = Rule().text()
+        else:
+            text = ""
+        if text and _allows_none(Params, f):
+            text += ", or null"
+        rows.append({"name": f.name, "value": value, "unit": param_unit(f.name, r), "rule": text,
+                     "description": comments.get(f.name, "")})
+    return rows
+
+
 def _check_param_ranges(sensor: str, Params, values: dict) -> None:
     """Refuse resolved parameter values (defaults, the preset, the user's overrides) that break the rules
     the fields of ``Params`` declare (:func:`rule_problems`), before anything is rendered. A sensor's own
@@ -586,13 +695,13 @@ class Sensor:
         if preset is None:
             preset = self.default_preset
         if preset is not None and preset not in self.presets:
-            raise ValueError(f"sensor {self.name!r} has no preset {preset!r}; presets: "
-                             f"{', '.join(sorted(self.presets)) or '(none)'}")
+            raise ValueError(f"sensor {self.name!r} has no preset {preset!r}{did_you_mean(preset, self.presets)}; "
+                             f"presets: {', '.join(sorted(self.presets)) or '(none)'}")
         overrides = dict(self.presets.get(preset, {})) if preset else {}
         names = {f.name for f in dataclasses.fields(self.Params)}
         unknown = sorted(set(params) - names)
         if unknown:
-            raise ValueError(f"sensor {self.name!r}: unknown parameter(s) {', '.join(unknown)}; "
+            raise ValueError(f"sensor {self.name!r}: unknown parameter(s) {with_suggestions(unknown, names)}; "
                              f"valid: {', '.join(sorted(names))}")
         _check_param_types(self.name, self.Params, params)
         overrides.update(params)
@@ -632,8 +741,14 @@ class Sensor:
     # -- public --------------------------------------------------------------------------------------
     @property
     def intrinsics(self):
-        """Intrinsics of the depth output."""
+        """Intrinsics of the camera the depth is measured in (the depth imager)."""
         raise NotImplementedError
+
+    @property
+    def depth_intrinsics(self):
+        """Intrinsics of the depth images a capture returns (``frame.intrinsics``): :attr:`intrinsics`, unless
+        the device registers its depth onto another camera (a stereo camera's ``align_to_rgb``)."""
+        return self.intrinsics
 
     def capture(self, scene, seed: int = 0, pose: np.ndarray | None = None, stream: dict | None = None) -> Frame:
         """Capture one frame of ``scene``; deterministic for (scene, sensor parameters, seed, pose, stream).
@@ -668,6 +783,11 @@ class Sensor:
             frame = self.process(views, scene, T, seed)
         t3 = time.perf_counter()
         frame.sensor, frame.preset, frame.seed = self.name, self.preset, int(seed)
+        tr = frame.truth
+        if raw(tr, "surface_id") is None and raw(tr, "instance_id") is not None:
+            # which surface each truth pixel shows, computed on first use (simsensors.scene.surfaces)
+            K, Tc = frame.intrinsics, frame.T_world_cam
+            tr.surface_id = lambda: surface_ids(scene, tr.depth_m, tr.normals_cam, tr.instance_id, K, Tc)
         frame.meta.setdefault("timings_s", {}).update(
             {"plan": t1 - t0, "render": t2 - t1, "process": t3 - t2,
              **{f"render_{k}_{n}": s for k, v in views.items() for n, s in v.timings_s.items()}})

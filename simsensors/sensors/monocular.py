@@ -58,7 +58,7 @@ import numpy as np
 from scipy import ndimage
 
 from ..depth_scores import depth_metrics
-from ..frame import Frame, Truth
+from ..frame import Frame, Provenance, Truth
 from ..render.request import Imager, RenderRequest
 from ..scene.camera import Intrinsics
 from .base import (Sensor, check_image_size, check_rules, finite, image_side, in_range, non_negative, pixels, positive,
@@ -163,7 +163,10 @@ class Monocular(Sensor):
             meta.update(info)
         depth = np.clip(np.nan_to_num(depth, nan=p.max_depth_m), p.min_depth_m, p.max_depth_m).astype(np.float32)
         reason = np.zeros(depth.shape, np.uint16)
-        return Frame(depth, reason, self.intrinsics, T_world_cam, truth, images={"rgb": rgb}, meta=meta)
+        # every pixel is the network's prediction from the colour image, not a measurement
+        prov = np.full(depth.shape, np.uint8(Provenance.ESTIMATED))
+        return Frame(depth, reason, self.intrinsics, T_world_cam, truth, images={"rgb": rgb}, meta=meta,
+                     provenance=prov)
 
     # -- the behavioural model ---------------------------------------------------------------------
     def error_model(self, depth_m: np.ndarray, rgb: np.ndarray | None, rng: np.random.Generator):

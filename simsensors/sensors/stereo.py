@@ -50,7 +50,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ..frame import Frame, Invalid, Truth
+from ..frame import Frame, Invalid, Provenance, Truth
 from ..geometry import register_depth as _register_depth
 from ..render.integrators import get_integrator
 from ..render.request import Imager, RenderRequest
@@ -238,6 +238,22 @@ def register_depth(depth_m: np.ndarray, K_src, T_dst_src: np.ndarray, K_dst, foo
     return _register_depth(depth_m, K_src, K_dst, T_dst_src, footprint=footprint)
 
 
+def register_labels(depth_m: np.ndarray, labels: np.ndarray, K_src, T_dst_src: np.ndarray, K_dst,
+                    footprint: bool = True) -> np.ndarray:
+    """The per-pixel labels (uint8, 0 where ``depth_m`` is invalid) that :func:`register_depth` of the same
+    arguments carries to the destination grid: each destination pixel takes the label of the source depth that
+    won its z-buffer. Exact because the nearest of all source depths landing there is the nearest of the
+    per-label nearests: each label's depths are registered alone and the label whose depth equals the winner's
+    is taken (on a tie the larger code, so depth is never called measured when an invented value ties it)."""
+    labels = np.asarray(labels, np.uint8)
+    out = np.zeros((K_dst.height, K_dst.width), np.uint8)
+    best = register_depth(depth_m, K_src, T_dst_src, K_dst, footprint)
+    for code in np.unique(labels[np.isfinite(depth_m)]):
+        reg = register_depth(np.where(labels == code, depth_m, np.nan), K_src, T_dst_src, K_dst, footprint)
+        out[np.isfinite(best) & (reg == best)] = code          # ascending codes: the larger wins a tie
+    return out
+
+
 # ---------------------------------------------------------------------------------------------------
 # a stereo camera as a Sensor: plan the pair, expose, match, post-process, flag
 class StereoSensor:
@@ -302,6 +318,12 @@ class StereoSensor:
     def intrinsics(self):
         p = self.params
         return Intrinsics.from_fov(p.width, p.height, p.fov_x_deg)
+
+    @property
+    def depth_intrinsics(self):
+        """The colour camera's intrinsics when the depth is aligned to it (``align_to_rgb``), else the left
+        imager's."""
+        return self.rgb_intrinsics if self.params.align_to_rgb else self.intrinsics
 
     @property
     def rgb_intrinsics(self):
@@ -413,6 +435,13 @@ class StereoSensor:
         if tf is not None and getattr(tf, "held", None) is not None and tf.held.any():
             # depth the temporal filter's persistence carried over from the previous frame (not measured here)
             images["temporal_held"] = tf.held & np.isfinite(depth)
+        # where each output depth comes from (simsensors.frame.Provenance): measured where the matcher gave a
+        # disparity this frame; held where the temporal filter's persistence carried it over; filled elsewhere
+        # (the D415's hole-filling filter, the spatial filter's hole filling of the OAK-D-Lite)
+        prov = np.where(np.isfinite(depth), np.uint8(Provenance.MEASURED), np.uint8(Provenance.NONE))
+        prov[np.isfinite(depth) & ~np.isfinite(res.disparity_px)] = Provenance.HOLE_FILLED
+        if tf is not None and getattr(tf, "held", None) is not None:
+            prov[tf.held & np.isfinite(depth)] = Provenance.TEMPORAL_HELD
         meta = {"exposure_us": exposure, "gain": float(p.gain), "min_depth_m": self.min_depth_m,
                 "baseline_m": float(p.baseline_m), "timings_s": {f"process_{k}": v for k, v in tim.items()},
                 "match_timings_s": res.timings_s}
@@ -422,10 +451,11 @@ class StereoSensor:
             Kc = self.rgb_intrinsics
             T_rgb_left = np.linalg.inv(vc.T_world_cam) @ np.asarray(T_world_cam)
             images["depth_left_m"] = depth
+            prov = register_labels(depth, prov, K, T_rgb_left, Kc)
             depth = register_depth(depth, K, T_rgb_left, Kc)
             reason = np.where(np.isfinite(depth), 0, int(Invalid.NO_RETURN)).astype(np.uint16)
             truth = Truth(vc.depth_m, vc.range_m, vc.normals_cam, vc.instance_id, vc.material_id)
             if getattr(vc, "radiance", None) is not None:
                 images["rgb"] = np.asarray(vc.radiance, np.float32)
             intr, T_out, conf = Kc, vc.T_world_cam, None
-        return Frame(depth, reason, intr, T_out, truth, confidence=conf, images=images, meta=meta)
+        return Frame(depth, reason, intr, T_out, truth, confidence=conf, images=images, meta=meta, provenance=prov)

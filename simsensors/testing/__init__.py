@@ -1,0 +1,19 @@
+"""The test kit for users of simsensors: a pytest plugin, a render cache and assertion helpers.
+
+* the pytest plugin (``simsensors.testing.plugin``, active wherever simsensors is installed): the fixtures
+  ``ss_scene``, ``ss_capture``, ``ss_stream``, ``ss_cache`` and the marker ``ss_sensor``;
+* assertions with readable failure messages: :func:`assert_plane`, :func:`assert_sphere`,
+  :func:`assert_depth_close`; masks by surface name: :func:`surface_mask`, :func:`find_surface`;
+* the render cache: :class:`FrameCache` (``simsensors.dataset.cache``), also outside pytest;
+* the fixtures as functions: :func:`capture`, :func:`stream`, :func:`scene_from_spec`.
+
+docs/testing.md describes them with a worked example.
+"""
+from ..dataset.cache import CacheError, FrameCache, default_cache_dir, frame_key
+from .assertions import (assert_depth_close, assert_plane, assert_sphere, find_surface, remember_scene, scene_of,
+                         surface_mask)
+from .kit import capture, scene_from_spec, sensor_from_spec, sensor_unavailable, stream
+
+__all__ = ["assert_plane", "assert_sphere", "assert_depth_close", "surface_mask", "find_surface", "remember_scene",
+           "scene_of", "FrameCache", "CacheError", "default_cache_dir", "frame_key", "capture", "stream",
+           "scene_from_spec", "sensor_from_spec", "sensor_unavailable"]
