@@ -16,10 +16,11 @@ from .scene import (CameraPose, Intrinsics, Scene, SceneError, list_materials, l
                     scene_from_dict, scene_from_toml)
 from .provenance import package_version
 from .sensors import list_sensors, make_sensor
+from . import generate   # the package, and called: generate(job, out, executor=..., workers=...) (docs/generate.md)
 
 __version__ = package_version()   # one source: the package metadata (pyproject.toml)
 
 
 __all__ = ["__version__", "Frame", "Invalid", "Provenance", "Truth", "CameraPose", "Intrinsics", "Scene", "SceneError",
            "list_materials", "list_scenes", "load_scene", "scene_from_dict", "scene_from_toml", "list_sensors",
-           "make_sensor", "open_dataset"]
+           "make_sensor", "open_dataset", "generate"]

@@ -149,3 +149,15 @@ def test_rgb_spp_masks(tmp_path):
     big = max(rows, key=lambda r: int(r["ref_mask_px"]))["object"]
     err = {int(r["spp"]): float(r["image_error_pct"]) for r in rows if r["object"] == big}
     assert err[8] < err[4], err
+
+
+def test_measure_error_bands(tmp_path):
+    out = tmp_path / "bands"
+    said = ok(run_tool("measure_error_bands", "--out", out, "--quick", cwd=tmp_path))
+    assert "ideal" in said
+    res = json.loads((out / "error_bands.json").read_text())
+    pts = res["sensors"]["ideal"]["default"]["matte"]["0"]
+    # the ideal sensor reads the truth: no bias, no spread, every region pixel valid
+    assert pts[0]["z_m"] == 1.0 and pts[0]["bias_m"] == 0.0 and pts[0]["sigma_m"] == 0.0
+    assert pts[0]["valid_fraction"] == 1.0
+    assert len(read_csv(out / "error_bands.csv")) == 2            # matte and dark

@@ -13,7 +13,7 @@ order of completion.
 - ``ray``: one Ray task per unit declaring ``num_cpus = cpus_per_unit`` (its Dr.Jit threads), retried by Ray
   (``max_retries``) when its worker process dies. The task writes its dataset itself: the nodes must share
   the output folder's file system (a shared-nothing mode returning frames through the object store is not
-  built). Ray is an optional extra (``pip install 'simsensors[ray]'``), imported only here, only when used.
+  built). Ray is an optional extra (``pip install 'simsensors[ray]'``), imported only here, on first use.
 """
 from __future__ import annotations
 
@@ -25,6 +25,7 @@ import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 
+from .._optional import LazyModule
 from ..render.variant import set_thread_count
 
 __all__ = ["ExecutorError", "Executor", "LocalExecutor", "RayExecutor", "make_executor", "EXECUTORS",
@@ -77,6 +78,12 @@ class Executor:
 
     def describe(self) -> dict:
         return {"executor": self.name, "workers": self.workers}
+
+    def start(self) -> None:
+        """Get ready (import, connect) before the job writes anything; raises :class:`ExecutorError`."""
+
+    def close(self) -> None:
+        """Release what :meth:`start` took."""
 
     def run(self, fn, items: list):
         raise NotImplementedError
@@ -136,13 +143,21 @@ class LocalExecutor(Executor):
                     os.environ[k] = v
 
 
+#: Ray, imported when the ray executor first runs (the optional ``ray`` extra; the project's pattern for optional
+#: dependencies, :class:`simsensors._optional.LazyModule`)
+_ray_module = LazyModule("ray", "pip install 'simsensors[ray]'")
+
+
 def _ray():
+    # read when Ray is first imported: Ray then takes the loopback address as this node's (127.0.0.1), never
+    # another interface, unless the user's environment says otherwise
+    os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
     try:
-        import ray  # deferred: optional extra (ray)
+        _ray_module.is_initialized           # the import, on first use
     except ImportError as e:
-        raise ExecutorError(f"the ray executor needs Ray ({e}); install the extra: pip install 'simsensors[ray]'") \
-            from None
-    return ray
+        raise ExecutorError(f"the ray executor needs Ray, an optional extra: pip install 'simsensors[ray]' "
+                            f"({' '.join(str(e.__cause__ or e).split())})") from None
+    return _ray_module
 
 
 def _ray_task(fn, item, threads):
@@ -164,6 +179,8 @@ class RayExecutor(Executor):
         self.address = address
         self.cpus_per_unit = int(cpus_per_unit)
         self.max_retries = int(max_retries)
+        self._ray = None
+        self._started = False
 
     def describe(self) -> dict:
         return {**super().describe(), "address": self.address, "cpus_per_unit": self.cpus_per_unit,
@@ -172,7 +189,6 @@ class RayExecutor(Executor):
     def _connect(self, ray) -> bool:
         if ray.is_initialized():
             return False
-        os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
         try:
             if self.address:
                 ray.init(address=self.address, include_dashboard=False, log_to_driver=False,
@@ -186,9 +202,20 @@ class RayExecutor(Executor):
                 from None
         return True
 
+    def start(self) -> None:
+        if self._ray is None:
+            ray = _ray()
+            self._started = self._connect(ray)
+            self._ray = ray
+
+    def close(self) -> None:
+        if self._ray is not None and self._started:
+            self._ray.shutdown()
+        self._ray, self._started = None, False
+
     def run(self, fn, items):
-        ray = _ray()
-        started = self._connect(ray)
+        self.start()
+        ray = self._ray
         remote = ray.remote(num_cpus=self.cpus_per_unit, max_retries=self.max_retries)(_ray_task)
         limit = self.workers if (self.workers and self.address) else len(items)
         refs = {}
@@ -211,9 +238,6 @@ class RayExecutor(Executor):
             for r in refs:
                 ray.cancel(r, force=True)
             raise
-        finally:
-            if started:
-                ray.shutdown()
 
 
 def make_executor(name: str, workers: int | None = None, address: str | None = None) -> Executor:

@@ -147,9 +147,11 @@ def generate(job, out, executor="local", workers: int | None = None, address: st
     out = Path(out)
     resolved = [resolve_scene(job, k) for k in range(job.n_scenes)]     # every scene checked before any write
     _check_out(out, job)
+    ex.start()                            # Ray imported and connected before anything is written
     try:
         _, lock = create_and_lock(out, "generate", f"cannot write the job's output to {out}")
     except OutputError as e:
+        ex.close()
         raise GenerateError(str(e)) from None
     old_signals = signals_as_interrupt()
     try:
@@ -237,3 +239,4 @@ def generate(job, out, executor="local", workers: int | None = None, address: st
         restore_signals(old_signals)
         with interrupts_deferred():
             lock.release()
+            ex.close()

@@ -45,6 +45,7 @@ from ..scene.errors import did_you_mean, with_suggestions
 from ..scene.loading import object_containing
 from ..scene.scene import Scene
 from ..scene.surfaces import surface_ids
+from .error_bands import expected_error as _expected_error
 
 __all__ = ["Sensor", "seed_sequence", "check_seed", "Rule", "RULE_KEY", "rule", "finite", "positive", "non_negative",
            "at_least", "count", "in_range", "unit_interval", "open_unit", "percent", "fov", "one_of", "vector",
@@ -749,6 +750,11 @@ class Sensor:
         """Intrinsics of the depth images a capture returns (``frame.intrinsics``): :attr:`intrinsics`, unless
         the device registers its depth onto another camera (a stereo camera's ``align_to_rgb``)."""
         return self.intrinsics
+
+    def expected_error(self, z_m: float, incidence_deg: float = 0.0, surface: str = "matte") -> dict:
+        """The depth error to expect on a flat target: ``{"bias_m", "sigma_m", "valid_fraction", "source"}``,
+        measured on the simulator (:mod:`simsensors.sensors.error_bands`)."""
+        return _expected_error(self, z_m, incidence_deg, surface)
 
     def capture(self, scene, seed: int = 0, pose: np.ndarray | None = None, stream: dict | None = None) -> Frame:
         """Capture one frame of ``scene``; deterministic for (scene, sensor parameters, seed, pose, stream).
