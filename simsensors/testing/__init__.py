@@ -7,13 +7,28 @@
 * the render cache: :class:`FrameCache` (``simsensors.dataset.cache``), also outside pytest;
 * the fixtures as functions: :func:`capture`, :func:`stream`, :func:`scene_from_spec`.
 
-docs/testing.md describes them with a worked example.
+docs/testing.md describes them with a worked example. The assertions (and the metrology library under them,
+about half a second to import) load on first use: pytest imports this package at every start, through the
+plugin, wherever simsensors is installed.
 """
+from .._optional import LazyModule
 from ..dataset.cache import CacheError, FrameCache, default_cache_dir, frame_key
-from .assertions import (assert_depth_close, assert_plane, assert_sphere, find_surface, remember_scene, scene_of,
-                         surface_mask)
-from .kit import capture, scene_from_spec, sensor_from_spec, sensor_unavailable, stream
+from .kit import capture, remember_scene, scene_from_spec, scene_of, sensor_from_spec, sensor_unavailable, stream
+
+#: simsensors.testing.assertions, imported when one of its names is first used
+_assertions = LazyModule("simsensors.testing.assertions", "pip install simsensors")
+_LAZY = ("assert_plane", "assert_sphere", "assert_depth_close", "surface_mask", "find_surface")
 
 __all__ = ["assert_plane", "assert_sphere", "assert_depth_close", "surface_mask", "find_surface", "remember_scene",
            "scene_of", "FrameCache", "CacheError", "default_cache_dir", "frame_key", "capture", "stream",
            "scene_from_spec", "sensor_from_spec", "sensor_unavailable"]
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        return getattr(_assertions, name)
+    raise AttributeError(f"module 'simsensors.testing' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))

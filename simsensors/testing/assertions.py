@@ -13,31 +13,16 @@ centres and radii within 1 um, depth within 1 um. Pass a real sensor's error ban
 from __future__ import annotations
 
 import math
-import weakref
 
 import numpy as np
 
 from .. import frame as _frame_module
 from ..frame import Frame, Invalid
 from ..metrology.fits import fit_plane_lsq, fit_sphere_lsq
+from .kit import remember_scene, scene_of
 
 __all__ = ["assert_plane", "assert_sphere", "assert_depth_close", "surface_mask", "find_surface", "remember_scene",
            "scene_of"]
-
-#: the scene of each frame the fixtures made (frames are not hashable by value: by identity, weakly)
-_SCENES: "weakref.WeakKeyDictionary[Frame, object]" = weakref.WeakKeyDictionary()
-
-
-def remember_scene(frame: Frame, scene) -> Frame:
-    """Record ``scene`` as the scene of ``frame`` (for the helpers' defaults); returns ``frame``."""
-    _SCENES[frame] = scene
-    return frame
-
-
-def scene_of(frame: Frame, scene=None):
-    """``scene`` if given, else the scene recorded for ``frame`` (:func:`remember_scene`), else None."""
-    return scene if scene is not None else _SCENES.get(frame)
-
 
 # --------------------------------------------------------------------------- formatting
 

@@ -4,6 +4,7 @@ text, sensors by name, and captures and streams through an optional :class:`~sim
 from __future__ import annotations
 
 import os
+import weakref
 from pathlib import Path
 
 from ..dataset.cache import FrameCache, stream_poses
@@ -11,9 +12,23 @@ from ..frame import Frame
 from ..scene import Scene, load_scene, scene_from_dict, scene_from_toml
 from ..sensors import SensorUnavailableError, make_sensor, sensor_class
 from ..sensors.base import Sensor, check_seed
-from .assertions import remember_scene
 
-__all__ = ["scene_from_spec", "sensor_from_spec", "sensor_unavailable", "capture", "stream"]
+__all__ = ["scene_from_spec", "sensor_from_spec", "sensor_unavailable", "capture", "stream", "remember_scene",
+           "scene_of"]
+
+#: the scene of each frame the fixtures made (frames are not hashable by value: by identity, weakly)
+_SCENES: "weakref.WeakKeyDictionary[Frame, object]" = weakref.WeakKeyDictionary()
+
+
+def remember_scene(frame: Frame, scene) -> Frame:
+    """Record ``scene`` as the scene of ``frame`` (for the helpers' defaults); returns ``frame``."""
+    _SCENES[frame] = scene
+    return frame
+
+
+def scene_of(frame: Frame, scene=None):
+    """``scene`` if given, else the scene recorded for ``frame`` (:func:`remember_scene`), else None."""
+    return scene if scene is not None else _SCENES.get(frame)
 
 
 def scene_from_spec(spec) -> Scene:

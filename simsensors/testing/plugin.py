@@ -87,9 +87,11 @@ def pytest_runtest_setup(item):
     for mark in item.iter_markers("ss_sensor"):
         for name in mark.args:
             try:
-                why = sensor_unavailable(name)
-            except ValueError as e:
-                pytest.fail(f"@pytest.mark.ss_sensor: {e}", pytrace=False)
+                why, wrong = sensor_unavailable(name), None
+            except ValueError as e:              # an unknown name is a typo: it fails, never skips
+                why, wrong = None, str(e)
+            if wrong:
+                pytest.fail(f"@pytest.mark.ss_sensor: {wrong}", pytrace=False)
             if why:
                 pytest.skip(why)
 
