@@ -425,3 +425,24 @@ def test_the_docs_worked_example_is_the_test_file_ci_runs():
     example = (ROOT / "tests" / "test_user_kit_example.py").read_text(encoding="utf-8")
     assert block == example
     assert len(example.splitlines()) <= 20
+
+
+def test_assert_depth_close_defaults_to_the_sensor_s_error_band():
+    """Exact for the ideal sensor; for the D415 |bias| + 4 sigma of its band at the region's depth, and the
+    message names where the tolerance came from."""
+    import numpy as np
+    import simsensors as ss
+    from simsensors.testing import assert_depth_close
+    scene = ss.load_scene("board_demo")
+    ideal = ss.make_sensor("ideal", width=64, height=48).capture(scene)
+    assert assert_depth_close(ideal)["tolerance"]["atol_m"] == 1e-6
+    f = ss.make_sensor("d415").capture(scene)
+    board = f.surface_mask(1005, erode_px=3)            # board_demo's board front face, 1.0 m away
+    res = assert_depth_close(f, region=board)
+    assert 0 < res["outlier_share"] <= 0.01             # heavier tails than a Gaussian: a few beyond 4 sigma
+    band = ss.make_sensor("d415").expected_error(float(np.median(f.truth.depth_m[board])))
+    assert res["tolerance"]["atol_m"] == pytest.approx(abs(band["bias_m"]) + 4 * band["sigma_m"])
+    assert "error band" in res["tolerance"]["from"]
+    f.depth_m[board] += 0.05                            # 5 cm off: far outside the band
+    with pytest.raises(AssertionError, match="error band"):
+        assert_depth_close(f, region=board)

@@ -19,6 +19,7 @@ import numpy as np
 from .. import frame as _frame_module
 from ..frame import Frame, Invalid
 from ..metrology.fits import fit_plane_lsq, fit_sphere_lsq
+from ..sensors import make_sensor
 from .kit import remember_scene, scene_of
 
 __all__ = ["assert_plane", "assert_sphere", "assert_depth_close", "surface_mask", "find_surface", "remember_scene",
@@ -301,13 +302,53 @@ def assert_sphere(frame: Frame, mask, centre_m=None, radius_m: float | None = No
     return res
 
 
-def assert_depth_close(frame: Frame, *, rtol: float = 0.0, atol: float = 1e-6, region=None, min_valid: float = 1.0,
-                       worst: int = 5) -> dict:
+#: how many expected standard deviations (beyond the expected bias) a pixel may be off by default
+SIGMAS = 4.0
+#: the share of the expected valid fraction that must be valid by default
+VALID_SHARE = 0.9
+#: the share of valid pixels that may lie outside the default tolerance of a noisy sensor: its depth has heavier
+#: tails than a Gaussian (measured: 0.24 % of the D415's measured board_demo front-face pixels beyond 4 sigma)
+OUTLIER_SHARE = 0.01
+
+
+def _expected_tolerance(frame: Frame, reg: np.ndarray, truth: np.ndarray, surface: str, incidence_deg: float):
+    """The default ``(atol, min_valid, how)`` of :func:`assert_depth_close`: exact for the ideal sensor; for
+    others ``|bias| + SIGMAS sigma`` and ``VALID_SHARE x valid_fraction`` of the sensor's expected error band
+    (``Sensor.expected_error``, measured on the simulator) at the region's median truth depth."""
+    if frame.sensor in ("", "ideal"):
+        return 1e-6, 1.0, "exact (the ideal sensor)"
+    sensor = make_sensor(frame.sensor, preset=frame.preset)
+    z = float(np.median(truth[reg]))
+    try:
+        band = sensor.expected_error(z, incidence_deg, surface)
+    except ValueError as e:
+        raise ValueError(f"assert_depth_close: no default tolerance for this frame ({e}); pass atol= and "
+                         f"min_valid=") from None
+    if band["sigma_m"] is None:
+        raise ValueError(f"assert_depth_close: the {frame.sensor} gives (almost) no depth on a {surface} surface at "
+                         f"{z:.2f} m in its error band table; pass atol= and min_valid=")
+    atol = abs(band["bias_m"]) + SIGMAS * band["sigma_m"]
+    how = (f"|bias| {_len(abs(band['bias_m']))} + {SIGMAS:g} sigma {_len(band['sigma_m'])} of the "
+           f"{frame.sensor}'s error band at {z:.2f} m ({surface}, {incidence_deg:g} deg; {band['source']})")
+    return atol, VALID_SHARE * band["valid_fraction"], how
+
+
+def assert_depth_close(frame: Frame, *, rtol: float = 0.0, atol: float | None = None, region=None,
+                       min_valid: float | None = None, worst: int = 5, surface: str = "matte",
+                       incidence_deg: float = 0.0, max_outliers: float | None = None) -> dict:
     """Compare ``frame.depth_m`` with ``frame.truth.depth_m`` pixel by pixel in ``region`` ((H, W) bool; default
     every pixel with a truth surface): each valid pixel must lie within ``atol + rtol * truth`` of the truth, and
     at least the fraction ``min_valid`` of the region's pixels must be valid. The message gives the count of
     pixels off, the largest error and the ``worst`` pixels (u, v, measured, truth, error). Returns
-    ``{"n_region", "n_valid", "valid_fraction", "max_abs_error_m", "rmse_m"}``."""
+    ``{"n_region", "n_valid", "valid_fraction", "max_abs_error_m", "rmse_m", "tolerance"}``.
+
+    Without ``atol`` / ``min_valid`` the tolerance is exact (1 um, every pixel valid) for the ideal sensor and,
+    for the others, ``|bias| + 4 sigma`` and 90 % of the valid fraction of the sensor's expected error band
+    (:meth:`simsensors.sensors.base.Sensor.expected_error`, measured on the simulator on flat targets) at the
+    region's median truth depth, for ``surface`` (``"matte"`` or ``"dark"``) at ``incidence_deg``: a default
+    for flat, fronto-parallel-ish regions of a frame made with the preset's parameters. ``max_outliers`` is the
+    share of valid pixels that may lie outside the tolerance: 0 by default with an explicit ``atol`` and for the
+    ideal sensor, :data:`OUTLIER_SHARE` (1 %) with a noisy sensor's default tolerance."""
     what = "assert_depth_close"
     truth = np.asarray(frame.truth.depth_m, np.float64)
     has_truth = np.isfinite(truth)
@@ -315,6 +356,14 @@ def assert_depth_close(frame: Frame, *, rtol: float = 0.0, atol: float = 1e-6, r
     n_region = int(reg.sum())
     if n_region == 0:
         _fail([f"{what} failed: the region holds no pixel with a truth surface"])
+    how = "given"
+    banded = atol is None and frame.sensor not in ("", "ideal")
+    if atol is None or min_valid is None:
+        d_atol, d_valid, how = _expected_tolerance(frame, reg, truth, surface, incidence_deg)
+        atol = d_atol if atol is None else atol
+        min_valid = d_valid if min_valid is None else min_valid
+    if max_outliers is None:
+        max_outliers = OUTLIER_SHARE if banded else 0.0
     valid = reg & frame.valid
     n_valid = int(valid.sum())
     frac = n_valid / n_region
@@ -324,15 +373,19 @@ def assert_depth_close(frame: Frame, *, rtol: float = 0.0, atol: float = 1e-6, r
     bad = valid & (np.abs(err) > tol)
     res = {"n_region": n_region, "n_valid": n_valid, "valid_fraction": frac,
            "max_abs_error_m": float(np.abs(err[valid]).max()) if n_valid else float("nan"),
-           "rmse_m": float(np.sqrt(np.mean(err[valid] ** 2))) if n_valid else float("nan")}
+           "rmse_m": float(np.sqrt(np.mean(err[valid] ** 2))) if n_valid else float("nan"),
+           "tolerance": {"atol_m": float(atol), "rtol": float(rtol), "min_valid": float(min_valid),
+                         "max_outliers": float(max_outliers), "from": how},
+           "outlier_share": float(bad.sum() / n_valid) if n_valid else 0.0}
     lines = []
     if frac < min_valid or n_valid == 0:
         reasons = _reasons(frame, reg & ~frame.valid)
         lines.append(f"  valid: {n_valid} of {n_region} pixels ({100 * frac:.2f} %), expected at least "
                      f"{100 * min_valid:.2f} %" + (f"; invalid: {reasons}" if reasons else ""))
-    if bad.any():
+    if bad.any() and res["outlier_share"] > max_outliers:
         nb = int(bad.sum())
-        lines.append(f"  depth: {nb} of {n_valid} valid pixels ({100 * nb / n_valid:.2f} %) off the truth by more "
+        lines.append(f"  depth: {nb} of {n_valid} valid pixels ({100 * nb / n_valid:.2f} %, at most "
+                     f"{100 * max_outliers:g} % allowed) off the truth by more "
                      f"than atol {_len(atol)} + rtol {rtol:g} x truth; largest error {_len(res['max_abs_error_m'])}, "
                      f"rmse {_len(res['rmse_m'])}")
         vv, uu = np.nonzero(bad)
@@ -344,5 +397,6 @@ def assert_depth_close(frame: Frame, *, rtol: float = 0.0, atol: float = 1e-6, r
                          f"{_len(tol[v, u])}")
     if lines:
         _fail([f"{what} failed over {n_region} pixels" + (" of the region" if region is not None else
-                                                           " with a truth surface")] + lines)
+                                                           " with a truth surface")] + lines
+              + [f"  tolerance: {how}"])
     return res
