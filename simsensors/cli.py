@@ -24,6 +24,7 @@ import numpy as np
 
 from ._files import (OutputError, atomic_write_text, create_and_lock, interrupts_deferred, missing_dirs,
                      read_json_object, remove_empty_dirs, restore_signals, signals_as_interrupt, visible_entries)
+from .calibration import CalibrationError, fit_sensor, read_captures, write_result
 from .dataset import DatasetError, trajectory_indices, write_dataset
 from .dataset.io import DEPTH_SCALE_M, _imwrite16, depth_to_png16
 from .dataset.cache import MARKER as CACHE_MARKER, FrameCache, default_cache_dir, env_cache_setting, is_cache_dir
@@ -533,6 +534,45 @@ def cmd_export(a) -> int:
     return 0
 
 
+def cmd_calibrate(a) -> int:
+    """``simsensors calibrate DIR --sensor NAME --out FIT.json``: fit the sensor model's free noise parameter and
+    unit-calibration scale to the user's captures of a flat target (simsensors.calibration; docs/calibration.md)."""
+    out = Path(a.out)
+    if out.exists():
+        raise UsageError(f"{out} exists; choose a new output file (a result is never written over a file)")
+    if not out.parent.is_dir():
+        raise UsageError(f"{out.parent}: no such directory for --out")
+    if a.sensor not in list_sensors():
+        raise UsageError(f"unknown sensor {a.sensor!r} (sensors: {', '.join(list_sensors())})")
+    fixed = _parse_params(a.param or [])
+    crop = None
+    if a.crop is not None:
+        try:
+            crop = tuple(int(v) for v in a.crop.lower().split("x"))
+        except ValueError:
+            crop = ()
+        if len(crop) != 2 or min(crop) < 16:
+            raise UsageError(f"--crop expects WxH (each at least 16 px), got {a.crop!r}")
+    t0 = time.perf_counter()
+    progress = None if a.quiet else (lambda msg: print(f"{msg}; elapsed {_duration(time.perf_counter() - t0)}",
+                                                       flush=True))
+    try:
+        caps = read_captures(a.dir, units_per_m=a.depth_units_per_m, nominal=not a.no_nominal)
+        make_sensor(a.sensor, **fixed)              # a bad --param is refused before any render
+        res = fit_sensor(caps, a.sensor, fixed=fixed, noise_param=a.noise_param, fit_scale=not a.no_scale,
+                         sim_frames=a.sim_frames, grid=a.grid, refine_iters=a.refine, crop=crop, seed=a.seed,
+                         units_per_m=a.depth_units_per_m, progress=progress)
+        res["captures"] = {"dir": str(a.dir), "depth_units_per_m": a.depth_units_per_m}
+        write_result(res, out)
+    except (CalibrationError, ValueError, TypeError) as e:   # bad captures, parameters or output
+        raise UsageError(str(e).splitlines()[0]) from None
+    print(f"fitted (not predicted) for {a.sensor}: " + ", ".join(f"{k} = {v}" for k, v in res["fitted"].items())
+          + f"; noise residual {100 * res['rms_noise_residual_rel']:.1f} % rms, distance residual "
+          f"{1000 * res['rms_distance_residual_m']:.1f} mm rms; wrote {out}")
+    print(f"use: {res['command']}")
+    return 0
+
+
 def _size_text(n: int) -> str:
     """``512 B``, ``3.4 KiB``, ``5.3 MiB``, ``1.2 GiB``."""
     for unit, k in (("GiB", 1 << 30), ("MiB", 1 << 20), ("KiB", 1 << 10)):
@@ -714,6 +754,29 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the cache directory (default: $SIMSENSORS_CACHE, else $XDG_CACHE_HOME/simsensors or "
                          "~/.cache/simsensors; the pytest plugin's default is .pytest_cache/d/simsensors)")
     ca.set_defaults(fn=cmd_cache)
+
+    cb = _sub("calibrate", help="fit a sensor model's noise and unit calibration to your captures of a flat target "
+                                "(docs/calibration.md)")
+    cb.add_argument("dir", help="captures: DIR/intrinsics.json and DIR/<distance_mm>/*.png (uint16 depth)")
+    cb.add_argument("--sensor", required=True, help="the sensor model to fit (d415, oak_d_lite, basler_tof, xtion)")
+    cb.add_argument("--out", required=True, help="the fit's JSON file (new; never written over)")
+    cb.add_argument("--depth-units-per-m", type=float, default=5000.0, metavar="U",
+                    help="PNG units per metre (default 5000 as simsensors and TUM; 1000 for RealSense / ROS mm)")
+    cb.add_argument("--no-nominal", action="store_true",
+                    help="ignore the distances in the folder names: fit the noise only")
+    cb.add_argument("--no-scale", action="store_true", help="do not fit calib_baseline_scale")
+    cb.add_argument("--noise-param", default=None, help="the noise parameter to fit (default: the sensor's, "
+                                                        "simsensors.calibration.FIT_SPECS)")
+    cb.add_argument("--param", action="append", metavar="KEY=VALUE", help="a fixed sensor parameter (repeatable)")
+    cb.add_argument("--crop", default=None, metavar="WxH",
+                    help="simulate only the central WxH of the captures' grid at their focal length (faster)")
+    cb.add_argument("--sim-frames", type=int, default=None, metavar="N",
+                    help="simulated frames per distance (default: as many as the captures, at most 8)")
+    cb.add_argument("--grid", type=int, default=5, help="coarse grid points of the noise parameter (default 5)")
+    cb.add_argument("--refine", type=int, default=8, help="refinement evaluations (default 8)")
+    cb.add_argument("--seed", type=int, default=0, help="seed of the simulated frames (default 0)")
+    cb.add_argument("--quiet", action="store_true", help="no progress lines")
+    cb.set_defaults(fn=cmd_calibrate)
 
     gn = _sub("generate", help="run a generation job (randomised scenes x sensors) into DIR (docs/generate.md)")
     gn.add_argument("job", help="job file (TOML) or a shipped job's name (smoke, randomised_demo)")

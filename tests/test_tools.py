@@ -161,3 +161,16 @@ def test_measure_error_bands(tmp_path):
     assert pts[0]["z_m"] == 1.0 and pts[0]["bias_m"] == 0.0 and pts[0]["sigma_m"] == 0.0
     assert pts[0]["valid_fraction"] == 1.0
     assert len(read_csv(out / "error_bands.csv")) == 2            # matte and dark
+
+
+def test_fit_oak_unit(tmp_path):
+    out = tmp_path / "oak_unit"
+    said = ok(run_tool("fit_oak_unit", "--quick", "--out", out, cwd=tmp_path))
+    assert "fitted calib_baseline_scale" in said and "predicted 6b" in said
+    res = json.loads((out / "fit_oak_unit.json").read_text())
+    assert res["fitted"]["role"] == "fitted" and res["prediction_6b"]["role"] == "predicted"
+    assert 0.8 < res["fitted"]["calib_baseline_scale"] < 1.2
+    # the scale enters as z' = s z: the fitted unit's captures equal s x the perfect unit's depth
+    assert res["fitted"]["check_capture_rel_diff_max"] < 1e-4
+    rows = read_csv(out / "fit_oak_unit.csv")
+    assert {r["role"] for r in rows} == {"fitted", "predicted"}

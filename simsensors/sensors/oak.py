@@ -17,7 +17,10 @@ Physical chain and which observed effect comes from which link
 * **Processing.** DepthAI's stereo engine: census cost, semi-global aggregation, confidence threshold, LR check,
   integer disparities (DepthAI's default; ``subpixel=True`` gives 3 fractional bits), 5 x 5 median; then
   DepthAI's spatial (with hole filling radius 2) and temporal filters (ported from librealsense) in the
-  output's disparity units (1 px, or 1/8 px with sub-pixel on).
+  output's disparity units (1 px, or 1/8 px with sub-pixel on). Last the unit's own calibration converts
+  disparity to depth (``calib_baseline_scale``, ``calib_focal_scale``) and back-projects it
+  (``calib_cx_offset_px``, ``calib_cy_offset_px``); ``calib_right_pitch_deg`` turns the right imager in the
+  render, unknown to the rectification (``stereo.py`` module docstring, link 5). Defaults: a perfect unit.
 
 Constants and their sources
 ---------------------------
@@ -159,6 +162,17 @@ class OakDLiteParams:
     height: int = image_side(480)
     fov_x_deg: float = fov(73.0)
     baseline_m: float = positive(0.075)
+    # -- unit calibration (stereo.py module docstring, link 5; defaults: a perfect unit) --
+    # baseline the unit's calibration assumes / the true one: depth (and the whole cloud) reads x this
+    calib_baseline_scale: float = in_range(0.5, 2.0, 1.0)
+    # focal length (fx and fy) the calibration assumes / the true one: depth reads x this, lateral size kept
+    calib_focal_scale: float = in_range(0.5, 2.0, 1.0)
+    # principal point error of the calibration (px of this image): the back-projection uses cx + this
+    calib_cx_offset_px: float = in_range(-100.0, 100.0, 0.0)
+    # principal point error of the calibration (px of this image): the back-projection uses cy + this
+    calib_cy_offset_px: float = in_range(-100.0, 100.0, 0.0)
+    # right imager turned about its x axis by this, unknown to the rectification (deg): vertical disparity
+    calib_right_pitch_deg: float = in_range(-5.0, 5.0, 0.0)
     # -- rendering --
     band: str = "visible"                        # see module docstring: room light is visible light
     # direct integrator with the renderer's Monte Carlo denoiser and a multi-jittered sampler at 4 spp
@@ -273,14 +287,23 @@ class OakDLiteParams:
 # depthai-core src/pipeline/node/StereoDepth.cpp, StereoDepth::setDefaultProfilePreset (2.x, two-preset
 # version): HIGH_ACCURACY setConfidenceThreshold(200), setLeftRightCheck(true), setLeftRightCheckThreshold(5);
 # HIGH_DENSITY 245, true, 10. Nothing else (sub-pixel, median, extended disparity, filters) is set by a preset.
+# ``thesis_unit``: see its comment.
 PRESETS = {
     "high_accuracy": {"confidence_threshold_255": 200.0, "lr_check": True, "lr_max_diff_px": 5.0},
     "high_density": {"confidence_threshold_255": 245.0, "lr_check": True, "lr_max_diff_px": 10.0},
+    # the thesis' unit, FITTED (not predicted): calib_baseline_scale 0.9759 fitted by tools/fit_oak_unit.py on
+    # thesis experiment 5 (finding 5e, board E_d_vs_truth at >= 30 deg and >= 1.5 m, high density, seed 0,
+    # 640 x 480) to a 2 % underestimate, the tool's reading of the thesis' "slightly underestimates" (the
+    # thesis gives no number). Held out, it predicts 2.4 % mean |E_d| / d on the wall at 2-3 m (6b; perfect
+    # unit 0.5 %) against the thesis' 10-25 %: a baseline error does not explain 6b. High density otherwise
+    "thesis_unit": {"confidence_threshold_255": 245.0, "lr_check": True, "lr_max_diff_px": 10.0,
+                    "calib_baseline_scale": 0.9759},
 }
 
 
 class OakDLite(StereoSensor, Sensor):
-    """Luxonis OAK-D-Lite (``"oak_d_lite"``); presets ``high_accuracy`` and ``high_density`` (default)."""
+    """Luxonis OAK-D-Lite (``"oak_d_lite"``); presets ``high_accuracy`` and ``high_density`` (default), and
+    ``thesis_unit`` (high density with the thesis unit's fitted baseline scale, see :data:`PRESETS`)."""
 
     name = "oak_d_lite"
     Params = OakDLiteParams
@@ -327,7 +350,8 @@ class OakDLite(StereoSensor, Sensor):
                                                                  p.temporal_persistence))
             d = tf.apply(d)
         disp = (np.round(d) / u).astype(np.float32)
-        return disparity_to_depth(disp, self.intrinsics.fx, p.baseline_m), disp
+        # the unit's calibration (stereo.py module docstring, link 5)
+        return disparity_to_depth(disp, self.device_intrinsics.fx, self.device_baseline_m), disp
 
 
 # ---------------------------------------------------------------------------------------------------

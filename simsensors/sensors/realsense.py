@@ -112,6 +112,10 @@ Constants and their sources
 * Projector power, dot pitch and size, imager responsivity, full well, read noise, PSF: estimates
   (the D415 uses AMS Heptagon projectors with more dots than the D435's ~5000, Intel projector white
   paper); see the field comments.
+* Unit calibration (``calib_baseline_scale``, ``calib_focal_scale``, ``calib_cx_offset_px``,
+  ``calib_cy_offset_px``, ``calib_right_pitch_deg``): the unit's stored calibration, used in the disparity
+  transform and the Z16 conversion of :meth:`D415.postprocess` and in the back-projection; the right imager's
+  pitch is rendered into its pose (``stereo.py`` module docstring, link 5). Defaults: a perfect unit.
 """
 from __future__ import annotations
 
@@ -139,6 +143,17 @@ class D415Params:
     height: int = image_side(720)
     fov_x_deg: float = fov(65.0)
     baseline_m: float = positive(0.055)
+    # -- unit calibration (stereo.py module docstring, link 5; defaults: a perfect unit) --
+    # baseline the unit's calibration assumes / the true one: depth (and the whole cloud) reads x this
+    calib_baseline_scale: float = in_range(0.5, 2.0, 1.0)
+    # focal length (fx and fy) the calibration assumes / the true one: depth reads x this, lateral size kept
+    calib_focal_scale: float = in_range(0.5, 2.0, 1.0)
+    # principal point error of the calibration (px of this image): the back-projection uses cx + this
+    calib_cx_offset_px: float = in_range(-100.0, 100.0, 0.0)
+    # principal point error of the calibration (px of this image): the back-projection uses cy + this
+    calib_cy_offset_px: float = in_range(-100.0, 100.0, 0.0)
+    # right imager turned about its x axis by this, unknown to the rectification (deg): vertical disparity
+    calib_right_pitch_deg: float = in_range(-5.0, 5.0, 0.0)
     # -- projector --
     projector: bool = True                       # laser on (librealsense default laser_state 1)
     # estimate: between the imagers (Intel projector white paper fig. 1)
@@ -418,7 +433,7 @@ class D415(StereoSensor, Sensor):
         examples; the realsense-viewer runs it on the disparity frame instead, where "farest" takes the
         largest disparity, i.e. the nearest depth: see :func:`~simsensors.sensors.postprocess.hole_filling`)."""
         p = self.params
-        K = self.intrinsics
+        K, b = self.device_intrinsics, self.device_baseline_m     # the unit's calibration (stereo.py, link 5)
         u = p.disparity_units_per_px
         du = float(p.depth_units_m)
 
@@ -426,8 +441,8 @@ class D415(StereoSensor, Sensor):
             return (np.round(z / du) * du).astype(np.float32) if du > 0 else z
 
         if du > 0:
-            disparity_px = depth_to_disparity(z16(disparity_to_depth(disparity_px, K.fx, p.baseline_m)),
-                                              K.fx, p.baseline_m)
+            disparity_px = depth_to_disparity(z16(disparity_to_depth(disparity_px, K.fx, b)),
+                                              K.fx, b)
         d = disparity_px * u
         if p.spatial_filter:
             d = pp.spatial_filter(d, p.spatial_alpha, p.spatial_delta, p.spatial_iterations)
@@ -435,10 +450,10 @@ class D415(StereoSensor, Sensor):
             tf = state.setdefault("temporal", pp.TemporalFilter(p.temporal_alpha, p.temporal_delta,
                                                                  p.temporal_persistence))
             d = tf.apply(d)
-        depth = z16(disparity_to_depth((d / u).astype(np.float32), K.fx, p.baseline_m))
+        depth = z16(disparity_to_depth((d / u).astype(np.float32), K.fx, b))
         if p.hole_filling:
             holes = ~np.isfinite(depth)
             depth = pp.hole_filling(depth, p.hole_filling_mode)
             # pixels that carry depth only by hole filling (not measured), exported as images["hole_filled"]
             state["hole_filled"] = holes & np.isfinite(depth)
-        return depth, depth_to_disparity(depth, K.fx, p.baseline_m)
+        return depth, depth_to_disparity(depth, K.fx, b)

@@ -35,6 +35,23 @@ Physical chain of a stereo depth camera and where each observed effect comes fro
    windows carry no information) and the speckle filter (wrong matches are coherent over about one to
    a few block areas, true surfaces over far more). Both tests default off (the OAK-D-Lite keeps its
    behaviour); the D415 turns them on.
+5. **Unit calibration** (the device's stored calibration, a property of each unit; the defaults describe a
+   perfect unit and leave every capture bit for bit as without them). The pair is always rendered with the
+   true geometry; the device converts with what its calibration holds:
+
+   * ``calib_baseline_scale`` s_b and ``calib_focal_scale`` s_f (assumed / true): depth ``z' = (s_f f)
+     (s_b b) / d = s_f s_b z`` (:func:`disparity_to_depth` with :attr:`StereoSensor.device_baseline_m` and
+     :attr:`StereoSensor.device_intrinsics`), so a scale of 1.05 reads depth 5 % long. The baseline scales the
+     whole point cloud (``x' = (u - c_x) z' / (s_f f) = s_b x``); the focal length only its depth (the
+     lateral coordinates keep their true size, the cloud is stretched along z). min-Z reported alike.
+   * ``calib_cx_offset_px`` / ``calib_cy_offset_px``: the principal point the calibration holds is
+     ``(c_x + o_x, c_y + o_y)``. Common to both imagers, so the disparity is unchanged; it enters at the
+     back-projection (``frame.intrinsics``, so ``frame.points_m()``) and at the registration onto the colour
+     camera (``align_to_rgb``): a point moves laterally by ``-z o / f``.
+   * ``calib_right_pitch_deg``: a rotation of the right imager about its x axis that the rectification does
+     not know, rendered into the right view's pose (:meth:`StereoSensor.plan`): the right image moves
+     vertically by about ``f tan(angle)`` (more away from the centre), so the rows the matcher compares no
+     longer show the same points; matching degrades (fewer valid pixels, more noise) as the angle grows.
 
 Invalid pixels carry :class:`~simsensors.frame.Invalid` flags assigned from the test that rejected them
 (``LR_CHECK``, ``UNIQUENESS``, ``LOW_TEXTURE``, ``LOW_CONFIDENCE``, ``FILTERED``); ``NO_OVERLAP`` and
@@ -52,9 +69,11 @@ import numpy as np
 
 from ..frame import Frame, Invalid, Provenance, Truth
 from ..geometry import register_depth as _register_depth
+from ..geometry import rotation_xyz_deg
 from ..render.integrators import get_integrator
 from ..render.request import Imager, RenderRequest
 from ..scene.camera import Intrinsics
+from ..scene.surfaces import surface_ids
 from .base import (at_least, check_rules, count, finite, in_range, iterations, non_negative, one_of, percent, pixels,
                    seed_sequence, unit_interval, vector)
 from .imager import ImagerModel, auto_exposure_us, expose, laser_speckle, to_8bit
@@ -265,6 +284,9 @@ class StereoSensor:
     ``rgb_spp``: with ``align_to_rgb`` the frame is on the colour camera's grid and carries its rendered image as
     ``images["rgb"]``) and
     implements :meth:`imager_model`, :meth:`matcher_params`, :meth:`emitters`, :meth:`postprocess`.
+    Optional unit-calibration fields (module docstring, link 5): ``calib_baseline_scale``,
+    ``calib_focal_scale``, ``calib_cx_offset_px``, ``calib_cy_offset_px``, ``calib_right_pitch_deg``; a
+    ``params`` without them is a perfect unit.
     """
 
     TRUTH = ("depth", "range", "normals", "instance", "material")
@@ -292,7 +314,7 @@ class StereoSensor:
     def postprocess(self, disparity_px: np.ndarray, state: dict) -> tuple[np.ndarray, np.ndarray]:
         """Filters after matching: returns (depth_m, disparity_px) with NaN invalid."""
         d = disparity_px
-        return disparity_to_depth(d, self.intrinsics.fx, self.params.baseline_m), d
+        return disparity_to_depth(d, self.device_intrinsics.fx, self.device_baseline_m), d
 
     def check_params(self) -> None:
         """The matcher's settings (:class:`MatcherParams` checks them) and the render choices (band, sampler,
@@ -320,10 +342,30 @@ class StereoSensor:
         return Intrinsics.from_fov(p.width, p.height, p.fov_x_deg)
 
     @property
+    def device_intrinsics(self):
+        """The left imager's intrinsics as the unit's calibration holds them (focal length x
+        ``calib_focal_scale``, principal point + ``calib_cx_offset_px`` / ``calib_cy_offset_px``): what the
+        device converts and back-projects with. :attr:`intrinsics` itself (the true ones, rendered) for a
+        perfect unit."""
+        p, K = self.params, self.intrinsics
+        sf = float(getattr(p, "calib_focal_scale", 1.0))
+        ox, oy = float(getattr(p, "calib_cx_offset_px", 0.0)), float(getattr(p, "calib_cy_offset_px", 0.0))
+        if sf == 1.0 and ox == 0.0 and oy == 0.0:
+            return K
+        return Intrinsics(K.width, K.height, K.fx * sf, K.fy * sf, K.cx + ox, K.cy + oy)
+
+    @property
+    def device_baseline_m(self) -> float:
+        """The baseline the unit's calibration holds: ``baseline_m x calib_baseline_scale``."""
+        p = self.params
+        s = float(getattr(p, "calib_baseline_scale", 1.0))
+        return p.baseline_m if s == 1.0 else p.baseline_m * s
+
+    @property
     def depth_intrinsics(self):
         """The colour camera's intrinsics when the depth is aligned to it (``align_to_rgb``), else the left
-        imager's."""
-        return self.rgb_intrinsics if self.params.align_to_rgb else self.intrinsics
+        imager's as the unit's calibration holds them (:attr:`device_intrinsics`)."""
+        return self.rgb_intrinsics if self.params.align_to_rgb else self.device_intrinsics
 
     @property
     def rgb_intrinsics(self):
@@ -332,8 +374,8 @@ class StereoSensor:
 
     @property
     def min_depth_m(self) -> float:
-        """min-Z: the closest depth the disparity search reaches."""
-        return min_depth_m(self.intrinsics.fx, self.params.baseline_m, self.matcher_params().max_disparity)
+        """min-Z: the closest depth the disparity search reaches, as the device reports it (its calibration)."""
+        return min_depth_m(self.device_intrinsics.fx, self.device_baseline_m, self.matcher_params().max_disparity)
 
     def plan(self, scene, T_world_cam, seed):
         p = self.params
@@ -344,9 +386,13 @@ class StereoSensor:
         # Monte Carlo noise than independent samples (a real pixel integrates its area without sampling noise)
         common = dict(band=p.band, spp=p.spp, integrator=p.integrator, denoise=bool(getattr(p, "denoise", False)),
                       sampler=str(getattr(p, "sampler", "independent")))
+        T_right = offset_pose(T_world_cam, (p.baseline_m, 0.0, 0.0))
+        pitch = float(getattr(p, "calib_right_pitch_deg", 0.0))
+        if pitch != 0.0:
+            # the right imager turned about its own x axis, unknown to the rectification (module docstring, 5)
+            T_right[:3, :3] = T_right[:3, :3] @ rotation_xyz_deg((pitch, 0.0, 0.0))
         imagers = [Imager("left", K, T_world_cam, channels=self.TRUTH + ("radiance",), **common),
-                   Imager("right", K, offset_pose(T_world_cam, (p.baseline_m, 0.0, 0.0)), channels=("radiance",),
-                          **common)]
+                   Imager("right", K, T_right, channels=("radiance",), **common)]
         if p.align_to_rgb:
             # the colour camera's own image (visible band, scene lights) on the grid the depth is aligned to,
             # e.g. for HSV segmentation of the artefact as the thesis did (simsensors.metrology.roi)
@@ -445,14 +491,24 @@ class StereoSensor:
         meta = {"exposure_us": exposure, "gain": float(p.gain), "min_depth_m": self.min_depth_m,
                 "baseline_m": float(p.baseline_m), "timings_s": {f"process_{k}": v for k, v in tim.items()},
                 "match_timings_s": res.timings_s}
-        intr, T_out, conf = K, T_world_cam, res.confidence
+        Kd = self.device_intrinsics
+        if Kd == K:
+            Kd = K
+        else:
+            # the truth's surfaces are found with the true geometry, not with the unit's calibration
+            tr, Tt = truth, np.asarray(T_world_cam)
+            tr.surface_id = lambda: surface_ids(scene, tr.depth_m, tr.normals_cam, tr.instance_id, K, Tt)
+        if Kd is not K or self.device_baseline_m != p.baseline_m:
+            meta["calibration"] = {"fx": Kd.fx, "fy": Kd.fy, "cx": Kd.cx, "cy": Kd.cy,
+                                   "baseline_m": self.device_baseline_m}
+        intr, T_out, conf = Kd, T_world_cam, res.confidence
         if p.align_to_rgb and "rgb" in views:
             vc = views["rgb"]
             Kc = self.rgb_intrinsics
             T_rgb_left = np.linalg.inv(vc.T_world_cam) @ np.asarray(T_world_cam)
             images["depth_left_m"] = depth
-            prov = register_labels(depth, prov, K, T_rgb_left, Kc)
-            depth = register_depth(depth, K, T_rgb_left, Kc)
+            prov = register_labels(depth, prov, Kd, T_rgb_left, Kc)
+            depth = register_depth(depth, Kd, T_rgb_left, Kc)
             reason = np.where(np.isfinite(depth), 0, int(Invalid.NO_RETURN)).astype(np.uint16)
             truth = Truth(vc.depth_m, vc.range_m, vc.normals_cam, vc.instance_id, vc.material_id)
             if getattr(vc, "radiance", None) is not None:

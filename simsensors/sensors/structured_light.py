@@ -52,6 +52,18 @@ Physical chain and where each observed effect comes from
      waves on planes growing with distance). The vertical component misaligns the rows that the 1-D search
      compares and costs correlation (a few more holes).
 
+   **Unit calibration** (a property of each unit; the defaults are a perfect unit and change no bit). The
+   reference image is recorded at the true ``z0`` (``ref_distance_m``); the conversion assumes
+   ``s z0`` (``calib_reference_distance_scale`` s) and the measured shift carries a constant error
+   ``delta`` (``calib_disparity_offset_px``, e.g. a drift of the projector against the camera since the
+   factory calibration). With the true shift ``d = f b (1/z - 1/z0)`` the device reads::
+
+       1 / z' = 1 / (s z0) + (d + delta) / (f b) = 1 / z + (1/s - 1) / z0 + delta / (f b)
+
+   so both add a constant to ``1/z``: the depth error ``z' - z ~ -z^2 ((1/s - 1) / z0 + delta / (f b))``
+   grows with the square of the distance and vanishes for neither at any z (a reference scale s > 1 and a
+   negative offset read long).
+
 Invalid pixels carry :class:`~simsensors.frame.Invalid` flags. The decision is always the
 processing's (too little pattern signal, saturation, low or ambiguous correlation, outside the search
 range, no reference, small speckle blobs); the renderer's truth is used only to *name* the cause
@@ -162,6 +174,11 @@ class XtionParams:
     # --- processing ---
     # stored reference plane z0 (value: estimate; principle: Khoshelham & Elberink 2012)
     ref_distance_m: float = positive(1.5)
+    # -- unit calibration (module docstring, link 4 "Unit calibration"; defaults: a perfect unit) --
+    # reference-plane distance the depth conversion assumes / the true z0 the reference was recorded at
+    calib_reference_distance_scale: float = in_range(0.5, 2.0, 1.0)
+    # constant error of the measured pattern shift (px, e.g. a projector drifted since the factory calibration)
+    calib_disparity_offset_px: float = in_range(-20.0, 20.0, 0.0)
     window_px: int = pixels(9, lo=3.0)  # correlation window, 9 x 9 (issue 5; Kinect literature)
     subpixel_steps: int = count(8)      # 1/8-pixel disparity quantisation (Khoshelham & Elberink 2012)
     search_min_m: float = positive(0.45, below="search_max_m")  # depth range of the disparity search (estimate)
@@ -633,7 +650,13 @@ class Xtion(Sensor):
             removed = before & (fixed == -32768)
             reason[removed] |= int(Invalid.FILTERED)
             disp[removed] = np.nan
-        depth = disparity_to_depth(disp, K.fx, p.baseline_m, p.ref_distance_m)
+        # the unit's calibration (module docstring, link 4): the shift is off by a constant, the conversion
+        # assumes its own z0; both skipped for a perfect unit so that its depth keeps its bits
+        z0 = p.ref_distance_m if p.calib_reference_distance_scale == 1.0 else \
+            p.ref_distance_m * p.calib_reference_distance_scale
+        if p.calib_disparity_offset_px != 0.0:
+            disp = disp + p.calib_disparity_offset_px
+        depth = disparity_to_depth(disp, K.fx, p.baseline_m, z0)
         oor = np.isfinite(depth) & ((depth < p.min_range_m) | (depth > p.max_range_m))
         reason[oor] |= int(Invalid.OUT_OF_RANGE)
         reason[~np.isfinite(depth) & (reason == 0)] |= int(Invalid.OUT_OF_RANGE)
