@@ -301,7 +301,9 @@ def test_fusion_v2_arrays_match_frames_and_overrides(pair):
         fusion_v2(empty, pair["mono"], mono_intrinsics=K_FIX)
 
 
-def test_fusion_v1_keeps_scale_error_and_low_density(pair):
+def test_fusion_v1_is_raw_monocular_depth_on_the_depth_sensors_valid_pixels(pair):
+    """FusionV1's definition; its scale error and low density in the Pepper study follow from it by
+    construction (stated in the report, not scored: simsensors.studies.pepper.report.BY_CONSTRUCTION)."""
     res = fusion_v1(pair["depth_frame"], pair["mono_frame"])
     board, plane = pair["board"], pair["plane"]
     assert res.alignment.similarity.scale == 1.0
@@ -314,5 +316,6 @@ def test_fusion_v1_keeps_scale_error_and_low_density(pair):
     # the monocular values themselves are kept, unscaled
     keep = res.source == Source.MONOCULAR
     np.testing.assert_allclose(res.depth_m[keep], pair["mono"][keep], rtol=1e-6)
+    assert np.isfinite(res.registered_depth_m[keep]).all()   # only where the depth sensor has a reading
     # trailing artefacts disagree with the depth sensor and are filtered
     assert res.share(Source.MONOCULAR, pair["trail"] & np.isfinite(res.registered_depth_m)) < 0.5

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+from html import escape as html_escape
 
 import numpy as np
 import pytest
 
 import simsensors as ss
-from simsensors.studies.pepper.report import PUBLISHED, pattern_checks
+from simsensors.studies.pepper.report import BY_CONSTRUCTION, PUBLISHED, by_construction, pattern_checks
 from simsensors.studies.pepper.study import (METHODS, METRICS, PEPPER_DISTANCES_M, Provider, PepperConfig,
                                              find_pepper_scenes, missing_requirements, read_csv, run_pepper_study,
                                              segment_board_depth)
@@ -59,8 +60,9 @@ def test_study_writes_results_report_inputs_and_sweep(tmp_path, capsys):
     assert rc == 0
     with open(out / "results.csv", newline="") as fh:
         header = next(csv.reader(fh))
-    assert {"method", "distance_m", "metric", "value", "unit"} <= set(header)
+    assert {"method", "distance_m", "metric", "value", "unit", "role"} <= set(header)
     rows = read_csv(out / "results.csv")
+    assert {r["role"] for r in rows} <= {"fitted", "predicted"}
     assert {r["method"] for r in rows} == set(METHODS)
     assert {r["metric"] for r in rows} == set(METRICS)
     assert {r["distance_m"] for r in rows} == {1.0, 2.0}
@@ -68,7 +70,9 @@ def test_study_writes_results_report_inputs_and_sweep(tmp_path, capsys):
     val = {(r["method"], r["metric"], r["distance_m"]): r["value"] for r in rows}
     for d in (1.0, 2.0):
         assert val[("fusion_v2", "density_pct", d)] > 97
-        assert val[("fusion_v1", "density_pct", d)] == pytest.approx(val[("pepper", "density_pct", d)], abs=1.0)
+        # FusionV1's by-construction statements (BY_CONSTRUCTION): it keeps pixels only where Pepper has a
+        # reading, so its density is at most Pepper's, and its depth is the unscaled monocular one
+        assert val[("fusion_v1", "density_pct", d)] <= val[("pepper", "density_pct", d)] + 1e-9
         assert val[("fusion_v1", "distance_rmse_mm", d)] == pytest.approx(val[("monocular", "distance_rmse_mm", d)],
                                                                           rel=0.05)
         assert val[("fusion_v2", "distance_rmse_mm", d)] < 0.1 * val[("monocular", "distance_rmse_mm", d)]
@@ -86,7 +90,9 @@ def test_study_writes_results_report_inputs_and_sweep(tmp_path, capsys):
     assert share[(0.5, 1.0)] >= share[(0.99, 1.0)]
     # report and figures
     html = (out / "report.html").read_text()
-    for s in ("Published pattern", "FusionV2", "FusionV1", "430.0", "758.8", "sweep of", "xtion"):
+    for s in ("Published pattern", "FusionV2", "FusionV1", "430.0", "758.8", "sweep of", "xtion",
+              "Headline: predicted numbers", "By construction (not findings)",
+              *(html_escape(n) for n in BY_CONSTRUCTION)):
         assert s in html
     for f in ("metrics_vs_published.png", "maps.png", "inputs.png", "sweep.png"):
         assert (out / "figures" / f).stat().st_size > 1000
@@ -122,6 +128,11 @@ def test_find_scenes_and_published_pattern_holds_for_the_paper():
     table = {(m, metric, d): v for metric, by_m in PUBLISHED.items() for m, col in by_m.items() for d, v in col.items()}
     checks = pattern_checks(table, PEPPER_DISTANCES_M)
     assert all(c["ok"] for c in checks), [c for c in checks if not c["ok"]]
+    # FusionV1's properties hold by its definition: stated (by_construction), never scored as a finding
+    assert not any("FusionV1" in c["name"] for c in checks)
+    stated = by_construction(table, PEPPER_DISTANCES_M)
+    assert [s["name"] for s in stated] == list(BY_CONSTRUCTION) and all("1.0 m" in s["detail"] for s in stated)
+    assert all(("pepper", "density_pct", 1.0) in c["uses"] for c in checks if "quarter" in c["name"])
     # a FusionV2 that kept the monocular scale error fails the distance check
     bad = dict(table)
     for d in PEPPER_DISTANCES_M:
@@ -160,8 +171,9 @@ def test_real_quick_pepper_study(tmp_path):
     val = {(r["method"], r["metric"], r["distance_m"]): r["value"] for r in rows}
     for d in (1.0, 2.0, 3.5):
         assert val[("fusion_v2", "density_pct", d)] >= 99.0
-        assert val[("fusion_v1", "density_pct", d)] < 50.0
         assert 20.0 <= val[("pepper", "density_pct", d)] <= 26.0
+        # FusionV1 by construction (BY_CONSTRUCTION): Pepper's pixels at most, the monocular depth unscaled
+        assert val[("fusion_v1", "density_pct", d)] <= val[("pepper", "density_pct", d)] + 1e-9
         assert val[("fusion_v1", "distance_rmse_mm", d)] == pytest.approx(val[("monocular", "distance_rmse_mm", d)],
                                                                           rel=0.1)
     assert (tmp_path / "report.html").is_file()

@@ -255,7 +255,10 @@ def test_pepper_ripple_grows_with_distance_and_xtion_has_none(pepper_frames):
     r3 = _ripple_rms_mm(pepper_frames[3.0][0])
     x3 = _ripple_rms_mm(pepper_frames[3.0][1])
     assert r3 > 4.0 * r1                 # ~z^2 growth (9x for the pure ripple)
-    assert x3 < 0.25 * r3                # the standalone Xtion on the same board: no ripple
+    # the standalone Xtion on the same board: no ripple, only its smoothed noise (about 15 mm at 3 m). The bar
+    # was 0.25 for the cover fitted to all of tables 1-3; the held-out fit (planarity at 1, 2, 3 m, issue 32)
+    # gives a longer ripple (211 px, 0.86 px) whose smoothed RMS at 3 m is about 55 mm: ratio 0.26
+    assert x3 < 0.33 * r3
     # the planarity of the Pepper board follows the published growth (12 mm at 1 m, 70 mm at 3 m)
     for d, lo, hi in ((1.0, 6.0, 25.0), (3.0, 40.0, 120.0)):
         f = pepper_frames[d][0]

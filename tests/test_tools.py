@@ -99,6 +99,29 @@ def test_calibrate_pepper(tmp_path):
     assert 0 <= c["amplitude_px"] <= 2.5 and 40 <= c["wavelength_px"] <= 320 and abs(c["prism_px"]) <= 1.5
     assert math.isfinite(res["loss"]) and res["loss"] < 1.0
     assert fitted["provenance"]["script"] == "tools/calibrate_pepper.py --install"
+    # the held-out protocol by default (planarity at 1.0, 2.0, 3.0 m; 2.0 m is not rendered in quick mode),
+    # the fitted numbers recorded in PROVENANCE; no fitted number constrains the prism: held at 0
+    assert res["fit_on"] == fitted["provenance"]["fit_on"] == "planarity@1.0,3.0"
+    assert fitted["provenance"]["fitted_numbers"] == [["pepper", "planarity_rmse_mm", 1.0, 12.422],
+                                                      ["pepper", "planarity_rmse_mm", 3.0, 70.0697]]
+    assert c["prism_px"] == 0.0 and fitted["provenance"]["per_distance_sim_vs_pub"]["1.0"]["fitted"] == ["planarity_mm"]
+    p = run_tool("calibrate_pepper", "--quick", "--fit-on", "planarity@1.2", "--out", tmp_path / "bad", cwd=tmp_path)
+    assert p.returncode == 2 and "no published value at 1.2 m" in p.stderr and not (tmp_path / "bad").exists()
+    # --fit-on names the loss' terms; a true-plane term frees the prism
+    out2 = tmp_path / "fit_on"
+    ok(run_tool("calibrate_pepper", "--quick", "--fit-on", "planarity@1.0;true_plane@3.0", "--evals", "2",
+                "--out", out2, cwd=tmp_path))
+    res2 = json.loads((out2 / "calibration.json").read_text())
+    assert res2["fit_on"] == "planarity@1.0;true_plane@3.0"
+    assert [n[1:3] for n in res2["fitted_numbers"]] == [["planarity_rmse_mm", 1.0], ["distance_rmse_mm", 3.0]]
+    # --loo: per distance, fit the others' planarity and predict the left-out one (surrogate fit by default)
+    out3 = tmp_path / "loo"
+    ok(run_tool("calibrate_pepper", "--quick", "--loo", "--out", out3, cwd=tmp_path))
+    loo = read_csv(out3 / "loo.csv")
+    assert [(float(r["left_out_m"]), r["fit_on"]) for r in loo] == [(1.0, "planarity@3.0"), (3.0, "planarity@1.0")]
+    assert all(float(r["planarity_sim_mm"]) > 0 and 20 < float(r["density_sim_pct"]) <= 25.5 for r in loo)
+    assert json.loads((out3 / "loo.json").read_text())["method"] == "surrogate fit"
+    assert not (out3 / "pepper_cover.py").exists()
 
 
 def test_d415_subpixel_rms(tmp_path):

@@ -23,12 +23,25 @@ plane, density on the 640 x 480 colour grid, for a whiteboard at 1.0 ... 3.5 m; 
 point-to-plane error at 1 m and the farthest at 3 m (weakly weighted: the paper's 20.4 mm mean at 1 m
 exceeds its own 12.4 mm RMSE at 1 m, so they come from different captures).
 
+``--fit-on`` names the published numbers the loss uses (:data:`FIT_TERMS`; docs/validation.md). The default
+is the held-out protocol, Pepper's planarity at 1.0, 2.0 and 3.0 m: every other number is predicted, and the
+prism stays 0 because only the true-plane RMSE constrains it. ``--fit-on all`` is the fit to every number
+above (the protocol before issue 32). The installed module's ``PROVENANCE["fitted_numbers"]`` lists exactly
+the ``[method, metric, distance_m, published]`` numbers used; ``simsensors.studies.validation`` reads it to
+label the Pepper study's rows fitted or predicted.
+
+``--loo`` (instead of a fit) writes the leave-one-distance-out table: per distance, the cover fitted on the
+planarity of the other distances (the surrogate's best candidate, refined by ``--loo-evals N`` full
+simulations) and the left-out distance's simulated planarity, true-plane RMSE and density (``loo.csv``,
+``loo.json``; the Markdown table is printed).
+
 How
 ---
 1. Each whiteboard scene (``pepper_whiteboard_<d>m``, built by ``simsensors.scene.studies``) is rendered
    once with the PepperXtion (IR image, truth); the cover acts after rendering, so the same render
    serves every trial. The stored cover is evaluated on these renders first (the "stored" rows).
-2. Coarse search on a linear surrogate: per distance, the depth change of a unit ripple (horizontal
+2. Coarse search on a linear surrogate (on the planarity and true-plane terms of ``--fit-on``): per
+   distance, the depth change of a unit ripple (horizontal
    displacement averaged over the 9 x 9 correlation window, ``dz = -z^2 dx / (f b)``) and of a unit
    prism on the board's pixels; planarity and true-plane RMSE follow in closed form, with the noise
    floor of the cover-free simulation added in quadrature. Grid over wavelength and phase, amplitude and
@@ -47,12 +60,15 @@ Run
     .venv/bin/python tools/calibrate_pepper.py --out DIR --install  # ... and replaces the package's file
     .venv/bin/python tools/calibrate_pepper.py --out DIR --check    # only evaluate the stored parameters
     .venv/bin/python tools/calibrate_pepper.py --out DIR --quick    # smoke run: 1 and 3 m, a few trials
+    .venv/bin/python tools/calibrate_pepper.py --out DIR --fit-on "planarity@1.0,2.0,3.0;true_plane@3.5"
+    .venv/bin/python tools/calibrate_pepper.py --out DIR --loo      # leave one distance out (surrogate fits)
 
 The full fit makes about 90 full simulations of the six boards (2 candidates x 45, about 3 s each on two
 cores once the six renders are cached) plus the Xtion and monocular captures: roughly 5-10 minutes;
 ``--check`` under a minute; ``--quick`` about 10 s (boards at 1 and 3 m, a coarse surrogate grid,
-6 simulations, no Xtion / monocular rows). ``--install`` refuses a ``--quick`` or ``--check``
-run and any existing file that this tool did not generate.
+6 simulations, no Xtion / monocular rows; ``--fit-on`` terms at other distances are left out). ``--loo``
+takes about 2 minutes (surrogate fits, one full simulation per fold). ``--install`` refuses a ``--quick``,
+``--check`` or ``--loo`` run and any existing file that this tool did not generate.
 """
 from __future__ import annotations
 
@@ -101,6 +117,21 @@ W_TRUE, W_DENSITY, W_EXTREMES = 0.15, 2.0, 0.05
 # 1.5 px) fits the planarity as well (loss 0.606 against 0.609) but tears holes at the top and bottom of the
 # 1 m board (density 21 % instead of 24 %) and is no longer a ripple.
 MAX_WAVELENGTH_PX = 320.0
+
+# The published numbers a loss term can use (--fit-on NAME@D,D,...): name -> (study metric, {distance: value},
+# weight). The study metrics are the columns of the Pepper study's results.csv (method "pepper"); mean_abs and
+# max_abs (section III.A) are not in results.csv.
+FIT_TERMS = {
+    "planarity": ("planarity_rmse_mm", PUB_PLANARITY_MM, 1.0),
+    "true_plane": ("distance_rmse_mm", PUB_TRUE_PLANE_MM, W_TRUE),
+    "density": ("density_pct", PUB_DENSITY_PCT, W_DENSITY),
+    "mean_abs": ("mean_abs_mm", {1.0: PUB_MEAN_1M_MM}, W_EXTREMES),
+    "max_abs": ("max_abs_mm", {1.0: PUB_MAX_1M_MM, 3.0: PUB_MAX_3M_MM}, W_EXTREMES),
+}
+#: The held-out protocol (docs/validation.md): planarity at 1.0, 2.0 and 3.0 m; every other number is predicted.
+HELD_OUT_FIT_ON = "planarity@1.0,2.0,3.0"
+#: The protocol before issue 32: every number of tables 1-3 and the section III.A extremes (``--fit-on all``).
+ALL_FIT_ON = "planarity@all;true_plane@all;density@all;mean_abs@all;max_abs@all"
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -201,18 +232,86 @@ class PepperRig:
         return out
 
 
-def loss(meas: dict) -> float:
-    lp = sum(math.log(meas[d].planarity_mm / PUB_PLANARITY_MM[d]) ** 2 for d in meas)
-    lt = sum(math.log(meas[d].true_plane_mm / PUB_TRUE_PLANE_MM[d]) ** 2 for d in meas)
-    # density on the 640 x 480 colour grid (at most 25 %: 320 x 240 registered onto 640 x 480)
-    ld = sum(math.log(max(meas[d].density_pct, 1e-3) / PUB_DENSITY_PCT[d]) ** 2 for d in meas)
-    le = 0.0
-    if 1.0 in meas:
-        le += (math.log(meas[1.0].mean_abs_mm / PUB_MEAN_1M_MM) ** 2
-               + math.log(meas[1.0].max_abs_mm / PUB_MAX_1M_MM) ** 2)
-    if 3.0 in meas:
-        le += math.log(meas[3.0].max_abs_mm / PUB_MAX_3M_MM) ** 2
-    return lp + W_TRUE * lt + W_DENSITY * ld + W_EXTREMES * le
+def parse_fit_on(specs) -> tuple:
+    """``(name, distance_m)`` terms of ``--fit-on`` values such as ``planarity@1.0,2.0,3.0`` (groups separated
+    by ``;`` or given as repeated options; ``NAME`` or ``NAME@all``: every published distance; ``all``: every
+    published number). Raises ValueError with one line on a bad name or distance."""
+    terms = []
+    for spec in ([specs] if isinstance(specs, str) else list(specs)):
+        spec = ALL_FIT_ON if spec.strip() == "all" else spec
+        for group in filter(None, (g.strip() for g in spec.replace(" ", ";").split(";"))):
+            name, _, ds = group.partition("@")
+            if name not in FIT_TERMS:
+                raise ValueError(f"--fit-on: unknown number {name!r}; valid: {', '.join(FIT_TERMS)}, all")
+            pub = FIT_TERMS[name][1]
+            if ds in ("", "all"):
+                dist = list(pub)
+            else:
+                try:
+                    dist = [round(float(x), 3) for x in ds.split(",") if x.strip()]
+                except ValueError:
+                    raise ValueError(f"--fit-on: {group!r}: distances must be numbers in m") from None
+            for d in dist:
+                if d not in pub:
+                    raise ValueError(f"--fit-on: {name} has no published value at {d} m "
+                                     f"(published: {', '.join(f'{x:.1f}' for x in pub)})")
+                terms.append((name, d))
+    if not terms:
+        raise ValueError("--fit-on: no published number named")
+    order = {n: i for i, n in enumerate(FIT_TERMS)}
+    return tuple(sorted(set(terms), key=lambda t: (order[t[0]], t[1])))
+
+
+def format_fit_on(terms) -> str:
+    """The ``--fit-on`` value of ``terms`` (groups by number, ``;``-separated)."""
+    groups = {}
+    for name, d in terms:
+        groups.setdefault(name, []).append(d)
+    return ";".join(f"{n}@{','.join(f'{d:.1f}' for d in ds)}" for n, ds in groups.items())
+
+
+def fitted_numbers(terms) -> list:
+    """``[method, metric, distance_m, published]`` of every published number the loss uses (PROVENANCE)."""
+    return [["pepper", FIT_TERMS[n][0], d, FIT_TERMS[n][1][d]] for n, d in terms]
+
+
+def frees_prism(terms) -> bool:
+    """A uniform horizontal deviation moves the board as a whole (a plane fit removes it): only the RMSE to
+    the true plane constrains ``prism_px``; otherwise it stays 0."""
+    return any(n == "true_plane" for n, _ in terms)
+
+
+def _measure(m: Measures, name: str) -> float:
+    return {"planarity": m.planarity_mm, "true_plane": m.true_plane_mm, "density": max(m.density_pct, 1e-3),
+            "mean_abs": m.mean_abs_mm, "max_abs": m.max_abs_mm}[name]
+
+
+def loss(meas: dict, terms=None) -> float:
+    """Sum over the fitted terms of weight * log^2(simulated / published); ``terms`` default: held-out protocol.
+    Terms at distances not in ``meas`` are left out (quick runs render 1 and 3 m only)."""
+    terms = parse_fit_on(HELD_OUT_FIT_ON) if terms is None else terms
+    total = 0.0
+    for name, d in terms:
+        if d in meas:
+            _, pub, w = FIT_TERMS[name]
+            total += w * math.log(_measure(meas[d], name) / pub[d]) ** 2
+    return total
+
+
+def loss_definition(terms) -> str:
+    parts = []
+    for name, ds in _groups(terms).items():
+        w = FIT_TERMS[name][2]
+        parts.append(f"{'' if w == 1.0 else f'{w} '}sum over {', '.join(f'{d:.1f}' for d in ds)} m "
+                     f"of log^2({name} sim/pub)")
+    return " + ".join(parts)
+
+
+def _groups(terms) -> dict:
+    out = {}
+    for name, d in terms:
+        out.setdefault(name, []).append(d)
+    return out
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -269,21 +368,37 @@ class Surrogate:
         return P, T
 
 
-def surrogate_search(sur: Surrogate, n_best=4, max_wavelength_px=MAX_WAVELENGTH_PX, coarse=False):
-    lams = np.geomspace(40.0, 800.0, 10 if coarse else 28)
-    lams = lams[lams <= max_wavelength_px]
-    phis = np.linspace(0.0, 2 * np.pi, 4 if coarse else 12, endpoint=False)
+def surrogate_grid(sur: Surrogate, max_wavelength_px=MAX_WAVELENGTH_PX, coarse=False) -> list:
+    """``[(wavelength, phase, components)]`` over the search grid (computed once, reused by every fold)."""
+    key = (max_wavelength_px, coarse)
+    cache = sur.__dict__.setdefault("_grid", {})
+    if key not in cache:
+        lams = np.geomspace(40.0, 800.0, 10 if coarse else 28)
+        lams = lams[lams <= max_wavelength_px]
+        phis = np.linspace(0.0, 2 * np.pi, 4 if coarse else 12, endpoint=False)
+        cache[key] = [(float(lam), float(phi), sur.components(lam, phi)) for lam in lams for phi in phis]
+    return cache[key]
+
+
+def surrogate_search(sur: Surrogate, n_best=4, max_wavelength_px=MAX_WAVELENGTH_PX, coarse=False, terms=None):
+    """Best ``(loss, wavelength, phase, amplitude, prism)`` candidates of the surrogate on the planarity and
+    true-plane terms of ``terms`` (the surrogate predicts neither density nor the extremes). Without a
+    true-plane term the prism stays 0 (see :func:`frees_prism`)."""
+    terms = parse_fit_on(HELD_OUT_FIT_ON) if terms is None else terms
+    tp = [d for n, d in terms if n == "planarity" and d in sur.data]
+    tt = [d for n, d in terms if n == "true_plane" and d in sur.data]
     A = np.linspace(0.0, 2.5, 126)[:, None]
-    p = np.linspace(-1.5, 1.5, 121)[None, :]
+    p = np.linspace(-1.5, 1.5, 121)[None, :] if frees_prism(terms) else np.zeros((1, 1))
     cands = []
-    for lam in lams:
-        for phi in phis:
-            comps = sur.components(lam, phi)
-            P, T = sur.predict(comps, A, p)
-            L = sum(np.log(P[d] / PUB_PLANARITY_MM[d]) ** 2 for d in P) \
-                + W_TRUE * sum(np.log(T[d] / PUB_TRUE_PLANE_MM[d]) ** 2 for d in T)
-            i, j = np.unravel_index(np.argmin(L), L.shape)
-            cands.append((float(L[i, j]), float(lam), float(phi), float(A[i, 0]), float(p[0, j])))
+    for lam, phi, comps in surrogate_grid(sur, max_wavelength_px, coarse):
+        P, T = sur.predict({d: comps[d] for d in set(tp) | set(tt)}, A, p)
+        L = np.zeros(np.broadcast_shapes(A.shape, p.shape))
+        for d in tp:
+            L = L + np.log(P[d] / PUB_PLANARITY_MM[d]) ** 2
+        for d in tt:
+            L = L + W_TRUE * np.log(T[d] / PUB_TRUE_PLANE_MM[d]) ** 2
+        i, j = np.unravel_index(np.argmin(L), L.shape)
+        cands.append((float(L[i, j]), lam, phi, float(A[i, 0]), float(p[0, j])))
     cands.sort()
     # keep distinct wavelengths
     out = []
@@ -295,34 +410,40 @@ def surrogate_search(sur: Surrogate, n_best=4, max_wavelength_px=MAX_WAVELENGTH_
     return out
 
 
-def refine(rig: PepperRig, x0, max_evals=60, log=print, max_wavelength_px=MAX_WAVELENGTH_PX):
-    from scipy.optimize import minimize
+def refine(rig: PepperRig, x0, max_evals=60, log=print, max_wavelength_px=MAX_WAVELENGTH_PX, terms=None):
+    """Nelder-Mead on the full simulation from ``x0 = (amplitude, wavelength, phase, prism)``; the prism is
+    held at ``x0[3]`` when ``terms`` do not constrain it."""
+    from scipy.optimize import minimize  # deferred: SciPy's optimiser, only the refinement needs it
+    terms = parse_fit_on(HELD_OUT_FIT_ON) if terms is None else terms
+    free_p = frees_prism(terms)
     cache = {}
 
     def unpack(x):
         return CoverParams(amplitude_px=abs(float(x[0])), wavelength_px=float(math.exp(x[1])),
-                           phase_rad=float(x[2]) % (2 * math.pi), prism_px=float(x[3]))
+                           phase_rad=float(x[2]) % (2 * math.pi), prism_px=float(x[3]) if free_p else float(x0[3]))
 
     def f(x):
         key = tuple(np.round(x, 5))
         if key not in cache:
             m = rig.simulate(unpack(x))
             over = max(0.0, x[1] - math.log(max_wavelength_px))
-            cache[key] = (loss(m) + 10.0 * over ** 2, m)
+            cache[key] = (loss(m, terms) + 10.0 * over ** 2, m, unpack(x))
         return cache[key][0]
 
-    x = np.array([x0[0], math.log(x0[1]), x0[2], x0[3]])
-    res = minimize(f, x, method="Nelder-Mead",
-                   options={"maxfev": max_evals, "initial_simplex": _simplex(x), "xatol": 1e-3, "fatol": 1e-3})
+    x = np.array([x0[0], math.log(x0[1]), x0[2], x0[3]][:4 if free_p else 3])
+    if max_evals <= 0:
+        f(x)
+    else:
+        minimize(f, x, method="Nelder-Mead",
+                 options={"maxfev": max_evals, "initial_simplex": _simplex(x), "xatol": 1e-3, "fatol": 1e-3})
     best = min(cache.values(), key=lambda t: t[0])
-    cov = unpack(res.x)
-    log(f"  refined: loss {best[0]:.4f} after {len(cache)} simulations: {cov}")
-    return cov, best[0], best[1]
+    log(f"  refined: loss {best[0]:.4f} after {len(cache)} simulations: {best[2]}")
+    return best[2], best[0], best[1]
 
 
 def _simplex(x):
-    steps = np.array([0.08, 0.08, 0.35, 0.1])
-    return np.vstack([x] + [x + np.eye(4)[i] * steps[i] for i in range(4)])
+    steps = np.array([0.08, 0.08, 0.35, 0.1])[:len(x)]
+    return np.vstack([x] + [x + np.eye(len(x))[i] * steps[i] for i in range(len(x))])
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -332,21 +453,86 @@ def density_on_grid(frame, scene) -> float:
     return 100.0 * float(np.isfinite(frame.images["depth_registered_m"][roi]).mean())
 
 
-def measures_table(meas: dict, density: dict | None = None) -> dict:
-    """Per distance: the simulated measures with the published values beside them (JSON-ready)."""
+def measures_table(meas: dict, density: dict | None = None, terms=None) -> dict:
+    """Per distance: the simulated measures with the published values beside them (JSON-ready); with
+    ``terms``, ``fitted`` names the measures of that distance the loss used (the others are predicted)."""
     out = {}
+    keys = {"planarity": "planarity_mm", "true_plane": "true_plane_mm", "density": "density_pct",
+            "mean_abs": "mean_abs_mm", "max_abs": "max_abs_mm"}
     for d, m in meas.items():
         dens = density[d] if density else m.density_pct
         out[f"{d:.1f}"] = {"planarity_mm": [round(m.planarity_mm, 2), PUB_PLANARITY_MM[d]],
                            "true_plane_mm": [round(m.true_plane_mm, 2), PUB_TRUE_PLANE_MM[d]],
                            "density_pct": [round(dens, 2), PUB_DENSITY_PCT[d]],
                            "mean_abs_mm": round(m.mean_abs_mm, 2), "max_abs_mm": round(m.max_abs_mm, 2)}
+        if terms is not None:
+            out[f"{d:.1f}"]["fitted"] = [keys[n] for n, dd in terms if dd == d]
     return out
 
 
 def cover_dict(cover: CoverParams) -> dict:
     return {"amplitude_px": round(cover.amplitude_px, 4), "wavelength_px": round(cover.wavelength_px, 2),
             "phase_rad": round(cover.phase_rad, 4), "prism_px": round(cover.prism_px, 4)}
+
+
+LOO_COLUMNS = ("left_out_m", "fit_on", "amplitude_px", "wavelength_px", "phase_rad", "prism_px",
+               "fit_loss", "planarity_sim_mm", "planarity_pub_mm", "planarity_ratio", "true_plane_sim_mm",
+               "true_plane_pub_mm", "true_plane_ratio", "density_sim_pct", "density_pub_pct", "method")
+
+
+def run_loo(rig: PepperRig, sur: Surrogate, out: OutDir, *, coarse=False, evals=0,
+            max_wavelength_px=MAX_WAVELENGTH_PX, t0=None) -> int:
+    """Leave-one-distance-out: per rendered distance, fit the cover on the planarity of the others (surrogate
+    search, then ``evals`` full simulations of Nelder-Mead; 0: the surrogate's best candidate as it stands),
+    simulate it in full and predict the left-out distance's planarity, true-plane RMSE and density."""
+    t0 = time.time() if t0 is None else t0
+    method = "surrogate fit" if evals <= 0 else f"surrogate + {evals} full simulations"
+    rows = []
+    for d in rig.distances:
+        others = [x for x in rig.distances if x != d]
+        if not others:
+            raise SystemExit(f"{TOOL}: --loo needs at least two distances")
+        terms = tuple(("planarity", x) for x in others)
+        c = surrogate_search(sur, n_best=1, max_wavelength_px=max_wavelength_px, coarse=coarse, terms=terms)[0]
+        x0 = (c[3], c[1], c[2], c[4])
+        if evals > 0:
+            cover, L, meas = refine(rig, x0, max_evals=evals, max_wavelength_px=max_wavelength_px, terms=terms)
+        else:
+            cover = CoverParams(amplitude_px=c[3], wavelength_px=c[1], phase_rad=c[2], prism_px=c[4])
+            meas = rig.simulate(cover)
+            L = loss(meas, terms)
+        m = meas[d]
+        rows.append({"left_out_m": d, "fit_on": format_fit_on(terms), **cover_dict(cover), "fit_loss": round(L, 5),
+                     "planarity_sim_mm": round(m.planarity_mm, 2), "planarity_pub_mm": PUB_PLANARITY_MM[d],
+                     "planarity_ratio": round(m.planarity_mm / PUB_PLANARITY_MM[d], 3),
+                     "true_plane_sim_mm": round(m.true_plane_mm, 2), "true_plane_pub_mm": PUB_TRUE_PLANE_MM[d],
+                     "true_plane_ratio": round(m.true_plane_mm / PUB_TRUE_PLANE_MM[d], 3),
+                     "density_sim_pct": round(m.density_pct, 2), "density_pub_pct": PUB_DENSITY_PCT[d],
+                     "method": method})
+        print(f"left out {d:.1f} m: {cover} (fit loss {L:.4f}); planarity {m.planarity_mm:.1f} / "
+              f"{PUB_PLANARITY_MM[d]:.1f} mm, true plane {m.true_plane_mm:.1f} / {PUB_TRUE_PLANE_MM[d]:.1f} mm, "
+              f"density {m.density_pct:.2f} / {PUB_DENSITY_PCT[d]:.2f} %")
+    print()
+    print(loo_markdown(rows))
+    out.write_csv("loo.csv", rows, list(LOO_COLUMNS))
+    out.write_json("loo.json", {"mode": "loo" + ("-quick" if coarse else ""), "method": method,
+                                "distances_m": list(rig.distances), "seed": SEED,
+                                "elapsed_s": round(time.time() - t0, 1), "rows": rows})
+    print("wrote", out.path)
+    return 0
+
+
+def loo_markdown(rows) -> str:
+    """The leave-one-distance-out table as Markdown (docs/validation.md)."""
+    lines = ["| left out (m) | cover fitted on the others' planarity (A px, lambda px, phi rad) "
+             "| planarity sim / pub (mm) | true-plane RMSE sim / pub (mm) | density sim / pub (%) |",
+             "|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['left_out_m']:.1f} | {r['amplitude_px']:.3f}, {r['wavelength_px']:.1f}, "
+                     f"{r['phase_rad']:.2f} | {r['planarity_sim_mm']:.1f} / {r['planarity_pub_mm']:.1f} "
+                     f"(x{r['planarity_ratio']:.2f}) | {r['true_plane_sim_mm']:.1f} / {r['true_plane_pub_mm']:.1f} "
+                     f"(x{r['true_plane_ratio']:.2f}) | {r['density_sim_pct']:.2f} / {r['density_pub_pct']:.2f} |")
+    return "\n".join(lines)
 
 
 def main(argv=None) -> int:
@@ -362,38 +548,66 @@ def main(argv=None) -> int:
     ap.add_argument("--no-mono", action="store_true", help="skip the monocular rows")
     ap.add_argument("--max-wavelength", type=float, default=MAX_WAVELENGTH_PX,
                     help="largest ripple wavelength (px) the fit may use")
+    ap.add_argument("--fit-on", action="append", default=None, metavar="NAME@D,D,...",
+                    help="published numbers the loss uses (repeatable or ';'-separated; NAME: "
+                         f"{', '.join(FIT_TERMS)}; NAME alone: every published distance; 'all': every number "
+                         f"of tables 1-3 and section III.A; default: the held-out protocol {HELD_OUT_FIT_ON})")
+    ap.add_argument("--loo", action="store_true",
+                    help="leave-one-distance-out table instead of a fit: per distance, fit the planarity of the "
+                         "others and predict its planarity, true-plane RMSE and density (writes loo.csv, loo.json)")
+    ap.add_argument("--loo-evals", type=int, default=0,
+                    help="full simulations refining each --loo fold (default 0: the surrogate's fit)")
     args = ap.parse_args(argv)
-    if args.install and (args.quick or args.check):
-        ap.error("--install needs a full fit (no --quick, no --check)")
+    if args.install and (args.quick or args.check or args.loo):
+        ap.error("--install needs a full fit (no --quick, no --check, no --loo)")
+    if args.loo and (args.check or args.fit_on):
+        ap.error("--loo fits the planarity of the other distances; it takes no --check or --fit-on")
+    try:
+        terms = parse_fit_on(args.fit_on or [HELD_OUT_FIT_ON])
+    except ValueError as e:
+        ap.error(str(e))
     out = OutDir(args.out, TOOL)
-    names = ["calibration.json"] + ([] if args.check else ["pepper_cover.py"])
+    names = (["loo.json", "loo.csv"] if args.loo else
+             ["calibration.json"] + ([] if args.check else ["pepper_cover.py"]))
     out.check(*names)
     evals = args.evals if args.evals is not None else (6 if args.quick else 45)
     n_cand = args.candidates if args.candidates is not None else (1 if args.quick else 2)
     distances = (1.0, 3.0) if args.quick else DISTANCES_M
+    if args.quick:
+        skipped = [t for t in terms if t[1] not in distances]
+        terms = tuple(t for t in terms if t[1] in distances)
+        if skipped:
+            print(f"quick: terms {format_fit_on(skipped)} left out (boards at 1.0 and 3.0 m only)")
+        if not terms and not args.loo:
+            ap.error("--quick renders 1.0 and 3.0 m only: name a number at one of them in --fit-on")
     set_threads(args.threads)
     t0 = time.time()
     rig = PepperRig(distances)
     print(f"rendered {len(rig.scenes)} whiteboard scenes in {time.time() - t0:.1f} s "
           f"({', '.join(sc.name for sc in rig.scenes.values())})")
     base = rig.simulate(None)
+    if args.loo:
+        return run_loo(rig, Surrogate(rig, base), out, coarse=args.quick, evals=args.loo_evals,
+                       max_wavelength_px=args.max_wavelength, t0=t0)
+    print(f"fit on: {format_fit_on(terms)} ({len(terms)} published numbers; prism "
+          f"{'free' if frees_prism(terms) else 'held at 0: no fitted number constrains it'})")
     stored = load_pepper_cover()
     stored_meas = rig.simulate(stored)
-    stored_loss = loss(stored_meas)
-    print(f"stored cover: {stored} (loss {stored_loss:.4f} on these boards)")
+    stored_loss = loss(stored_meas, terms)
+    print(f"stored cover: {stored} (loss {stored_loss:.4f} on these boards and terms)")
     if args.check:
         cover, L, pep = stored, stored_loss, stored_meas
     else:
         sur = Surrogate(rig, base)
         cands = surrogate_search(sur, n_best=max(1, n_cand), max_wavelength_px=args.max_wavelength,
-                                 coarse=args.quick)
+                                 coarse=args.quick, terms=terms)
         for c in cands:
             print(f"surrogate candidate: loss {c[0]:.4f} wavelength {c[1]:.1f} px phase {c[2]:.2f} rad "
                   f"amplitude {c[3]:.3f} px prism {c[4]:.3f} px")
         best = None
         for c in cands:
             cov, L, meas = refine(rig, (c[3], c[1], c[2], c[4]), max_evals=evals,
-                                  max_wavelength_px=args.max_wavelength)
+                                  max_wavelength_px=args.max_wavelength, terms=terms)
             if best is None or L < best[1]:
                 best = (cov, L, meas)
         cover, L, pep = best
@@ -434,21 +648,25 @@ def main(argv=None) -> int:
           f"{PUB_MAX_3M_MM} mm at 3 m (section III.A)")
     elapsed = time.time() - t0
     print(f"total {elapsed:.0f} s")
+    fit_on = format_fit_on(terms)
     prov = {
-        "summary": f"fitted by tools/calibrate_pepper.py to {PAPER}",
+        "summary": f"fitted by tools/calibrate_pepper.py to {PAPER}: {fit_on}; every other number predicted",
+        "fit_on": fit_on,
+        # [method, metric, distance_m, published] of every number the loss used (simsensors.studies.validation)
+        "fitted_numbers": fitted_numbers(terms),
+        "held_at": {} if frees_prism(terms) else {"prism_px": 0.0},
         "units": "pixels of the 640 x 480 IR image; field as in structured_light.CoverParams",
         "script": "tools/calibrate_pepper.py --install",
         "scenes": [sc.name for sc in rig.scenes.values()],
         "seed": SEED,
         "loss": round(L, 5),
         "max_wavelength_px": args.max_wavelength,
-        "loss_definition": f"sum log^2(planarity sim/pub) + {W_TRUE} sum log^2(true-plane sim/pub) "
-                           f"+ {W_DENSITY} sum log^2(density sim/pub) "
-                           f"+ {W_EXTREMES} (log^2 mean 1 m + log^2 max 1 m + log^2 max 3 m)",
-        "per_distance_sim_vs_pub": measures_table(pep, pep_density),
+        "loss_definition": loss_definition(terms),
+        "per_distance_sim_vs_pub": measures_table(pep, pep_density, terms),
     }
     report = {"mode": "check" if args.check else ("quick" if args.quick else "fit"),
-              "distances_m": list(rig.distances), "elapsed_s": round(elapsed, 1),
+              "distances_m": list(rig.distances), "fit_on": fit_on, "fitted_numbers": fitted_numbers(terms),
+              "elapsed_s": round(elapsed, 1),
               "stored_cover": {**cover_dict(stored), "source": stored.source}, "stored_loss": round(stored_loss, 5),
               "stored_per_distance": measures_table(stored_meas),
               "cover": cover_dict(cover), "loss": round(L, 5), "provenance": prov}

@@ -307,10 +307,14 @@ def _html(cmp: StudyComparison, labels, most: int) -> str:
                    "</tr>")
     out.append("</table>")
     by = {}
+    # a thesis value is placed by its experiment and sensor, a Pepper value by its table and method
+    where = ("experiment", "sensor") if cmp.kind != "pepper" else ("table", "method")
     for v in cmp.values + cmp.appeared:
-        by[(v["experiment"], v["sensor"])] = by.get((v["experiment"], v["sensor"]), 0) + 1
+        k = (str(v.get(where[0], "")), str(v.get(where[1], "")))
+        by[k] = by.get(k, 0) + 1
     if by:
-        out.append("<h2>Where values moved</h2><table><tr><th>experiment</th><th>sensor</th><th>moved values</th></tr>")
+        out.append(f"<h2>Where values moved</h2><table><tr><th>{where[0]}</th><th>{where[1]}</th>"
+                   "<th>moved values</th></tr>")
         for (ex, se), n in sorted(by.items(), key=lambda t: (-t[1], t[0])):
             out.append(f"<tr><td>{_e(ex)}</td><td>{_e(se)}</td><td>{n}</td></tr>")
         out.append("</table>")

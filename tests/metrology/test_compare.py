@@ -132,3 +132,22 @@ def test_cli_compare_and_its_errors(two_studies, tmp_path, capsys):
     assert main(["compare", str(a), str(b), "--out", str(not_a_dir)]) == 2
     assert "not a directory" in capsys.readouterr().err
     assert not bad_out.exists()
+
+
+def test_two_pepper_studies_whose_values_moved_are_compared_and_written(tmp_path):
+    """Pepper studies have no experiment column: the report places moved values by table and method."""
+    cols = "method,distance_m,metric,value,unit,published,scene,depth_sensor,mono_sensor,segmentation,n_points,seed"
+    rows = ["pepper,1,planarity_rmse_mm,{v},mm,12.422,pepper_whiteboard_1.0m,pepper_xtion,monocular,truth,74001,0",
+            "monocular,1,planarity_rmse_mm,30.9,mm,22.07,pepper_whiteboard_1.0m,pepper_xtion,monocular,truth,9,0"]
+    dirs = []
+    for name, v in (("a", 11.29), ("b", 12.41)):
+        d = tmp_path / name
+        d.mkdir()
+        (d / "study.json").write_text(json.dumps({"format": "simsensors-study/pepper/1"}))
+        (d / "results.csv").write_text(cols + "\n" + "\n".join(r.format(v=v) for r in rows) + "\n")
+        dirs.append(d)
+    cmp = compare_studies(*dirs, rel=0, abs_tol=0)
+    assert cmp.kind == "pepper" and len(cmp.values) == 1 and cmp.values[0]["method"] == "pepper"
+    out = write_comparison(cmp, tmp_path / "c")
+    html = out.read_text()
+    assert "<th>table</th><th>method</th>" in html and "<td>results</td><td>pepper</td><td>1</td>" in html

@@ -2,8 +2,12 @@
 
 Published values: Bauer et al. 2019 (IEEE Access 7, doi:10.1109/ACCESS.2019.2960798), tables 1-3.
 The pattern checks test, on the simulated and on the published numbers alike, the behaviour the
-paper reports: FusionV2 keeps Pepper's distance accuracy and the monocular density, FusionV1 keeps the
-monocular scale error and Pepper's low density.
+paper reports: FusionV2 keeps Pepper's distance accuracy and the monocular density, Pepper's density is about
+a quarter and its planarity worsens with distance. FusionV1's properties (the monocular scale error, Pepper's
+low density) hold by construction of the method and are stated, not scored (:data:`BY_CONSTRUCTION`).
+
+The headline (:func:`headline_agreement`) counts the predicted numbers only (``role`` of results.csv,
+:mod:`simsensors.studies.validation`); the fitted ones are shown beside it, labelled fitted.
 """
 from __future__ import annotations
 
@@ -14,13 +18,15 @@ from pathlib import Path
 import numpy as np
 
 from ..common import finite, format_number, pyplot, save_figure
+from ..validation import fitted_numbers, role_of
 
 
 def _save(fig, fig_dir: Path, name: str) -> str:
     save_figure(fig, fig_dir, name, dpi=100)
     return f"figures/{name}"
 
-__all__ = ["PUBLISHED", "METHOD_LABELS", "pattern_checks", "write_report"]
+__all__ = ["PUBLISHED", "METHOD_LABELS", "AGREE_FACTOR", "BY_CONSTRUCTION", "pattern_checks", "by_construction",
+           "headline_agreement", "write_report"]
 
 _DIST = (1.0, 1.5, 2.0, 2.5, 3.0, 3.5)
 
@@ -64,9 +70,14 @@ _COLOURS = {"pepper": "#d62728", "monocular": "#1f77b4", "fusion_v1": "#ff7f0e",
 def pattern_checks(table: dict, distances) -> list[dict]:
     """The published pattern as checks on ``table[(method, metric, distance)] -> value``.
 
-    Returns a list of ``{"name", "rule", "ok", "detail"}``; ``ok`` is None when no distance applies.
+    Returns a list of ``{"name", "rule", "ok", "detail", "uses"}``; ``ok`` is None when no distance applies;
+    ``uses``: the ``(method, metric, distance)`` numbers the check read (the report marks the fitted ones).
+    FusionV1's properties are not among them: they hold by construction (:func:`by_construction`).
     """
+    read = []
+
     def v(method, metric, d):
+        read.append((method, metric, d))
         x = table.get((method, metric, d))
         return float(x) if finite(x) else float("nan")
 
@@ -76,7 +87,9 @@ def pattern_checks(table: dict, distances) -> list[dict]:
         per_d = [(d, ok, txt) for d, ok, txt in per_d if ok is not None]
         ok = all(o for _, o, _ in per_d) if per_d else None
         detail = "; ".join(f"{d:.1f} m: {txt}{'' if o else ' (fails)'}" for d, o, txt in per_d)
-        checks.append({"name": name, "rule": rule, "ok": ok, "detail": detail or "no distance applies"})
+        checks.append({"name": name, "rule": rule, "ok": ok, "detail": detail or "no distance applies",
+                       "uses": list(dict.fromkeys(read))})
+        read.clear()
 
     add("FusionV2 keeps the monocular density", "FusionV2 density >= 99 % at every distance",
         [(d, v("fusion_v2", "density_pct", d) >= 99.0, f"{format_number(v('fusion_v2', 'density_pct', d))} %")
@@ -90,15 +103,6 @@ def pattern_checks(table: dict, distances) -> list[dict]:
     add("FusionV2 keeps Pepper's distance accuracy",
         "FusionV2 distance RMSE <= Pepper + half of the monocular excess, wherever the monocular map is "
         "more than 50 mm worse than Pepper", rows)
-    add("FusionV1 inherits the monocular scale error",
-        "FusionV1 distance RMSE within 10 % of the monocular one at every distance",
-        [(d, abs(v("fusion_v1", "distance_rmse_mm", d) / v("monocular", "distance_rmse_mm", d) - 1) <= 0.10,
-          f"V1 {format_number(v('fusion_v1', 'distance_rmse_mm', d))} "
-          f"vs mono {format_number(v('monocular', 'distance_rmse_mm', d))} mm")
-         for d in distances])
-    add("FusionV1 has low density", "FusionV1 density < 50 % at every distance",
-        [(d, v("fusion_v1", "density_pct", d) < 50.0, f"{format_number(v('fusion_v1', 'density_pct', d))} %")
-         for d in distances])
     add("Pepper density about a quarter", "Pepper density between 20 and 26 % at every distance",
         [(d, 20.0 <= v("pepper", "density_pct", d) <= 26.0, f"{format_number(v('pepper', 'density_pct', d))} %")
          for d in distances])
@@ -107,6 +111,78 @@ def pattern_checks(table: dict, distances) -> list[dict]:
     add("Pepper planarity worsens with distance", f"Pepper planarity at {far:.1f} m > 3 x that at {near:.1f} m",
         [(far, (pf > 3 * pn) if far > near else None, f"{format_number(pf)} vs {format_number(pn)} mm")])
     return checks
+
+
+#: FusionV1 keeps the raw monocular depth where Pepper has a reading (simsensors.fusion.fusion_v1): what follows
+#: from that definition is stated, not scored as a finding (it cannot fail). name -> statement.
+BY_CONSTRUCTION = {
+    "FusionV1 inherits the monocular scale error":
+        "FusionV1's depth is the unscaled monocular depth, so its RMSE to the true plane is the monocular one "
+        "on a subset of the board's pixels",
+    "FusionV1 has Pepper's low density":
+        "FusionV1 keeps a pixel only where Pepper has a registered reading, so its density is at most Pepper's "
+        "(about a quarter: 320 x 240 registered onto 640 x 480)",
+}
+
+
+def by_construction(table: dict, distances) -> list[dict]:
+    """The :data:`BY_CONSTRUCTION` statements with the values that illustrate them (``{"name", "statement",
+    "detail"}``): not checks; a value that contradicts one is an implementation error, caught by the tests."""
+    def v(method, metric, d):
+        x = table.get((method, metric, d))
+        return format_number(float(x) if finite(x) else float("nan"))
+
+    out = []
+    for name, statement in BY_CONSTRUCTION.items():
+        if "scale error" in name:
+            detail = "; ".join(f"{d:.1f} m: V1 {v('fusion_v1', 'distance_rmse_mm', d)} vs mono "
+                               f"{v('monocular', 'distance_rmse_mm', d)} mm" for d in distances)
+        else:
+            detail = "; ".join(f"{d:.1f} m: V1 {v('fusion_v1', 'density_pct', d)} vs Pepper "
+                               f"{v('pepper', 'density_pct', d)} %" for d in distances)
+        out.append({"name": name, "statement": statement, "detail": detail})
+    return out
+
+
+#: A simulated number agrees with the published one when their ratio lies within [1 / F, F] (fixed with the
+#: protocol, docs/validation.md, before the held-out refit's results were seen).
+AGREE_FACTOR = 1.25
+#: (method, metric) numbers left out of the headline whatever their role: they hold by construction. FusionV1's
+#: are the monocular (or Pepper's) numbers again on a subset of pixels (counting them would count those twice);
+#: the monocular density is 100 % because the network's output is dense.
+BY_CONSTRUCTION_ROWS = frozenset({("fusion_v1", "planarity_rmse_mm"), ("fusion_v1", "distance_rmse_mm"),
+                                  ("fusion_v1", "density_pct"), ("monocular", "density_pct")})
+
+
+def headline_agreement(rows, factor: float = AGREE_FACTOR, exclude=BY_CONSTRUCTION_ROWS) -> dict:
+    """Agreement counts of results.csv ``rows`` with a published value, by role.
+
+    Returns ``{"predicted": {...}, "fitted": {...}, "by_construction": {...}, "factor": factor}``, each with
+    ``n`` (numbers with a published value), ``agree`` (ratio within [1 / factor, factor]) and ``by_method``
+    ({method: [agree, n]}). The headline is ``predicted``; ``fitted`` numbers agree partly because of the fit and
+    are no evidence; rows of ``exclude`` ((method, metric) pairs) are counted under ``by_construction`` only.
+    A row without ``role`` gets it from :func:`simsensors.studies.validation.role_of` (results.csv of older runs).
+    """
+    out = {"factor": float(factor)}
+    fitted = None
+    for role in ("predicted", "fitted", "by_construction"):
+        out[role] = {"n": 0, "agree": 0, "by_method": {}}
+    for r in rows:
+        pub, val = r.get("published"), r.get("value")
+        if not finite(pub) or float(pub) == 0:
+            continue
+        role = r.get("role")
+        if role not in ("fitted", "predicted"):
+            fitted = fitted_numbers("pepper") if fitted is None else fitted
+            role = role_of("pepper", r["method"], r["metric"], r["distance_m"], fitted=fitted)
+        ok = finite(val) and float(val) > 0 and 1.0 / factor <= float(val) / float(pub) <= factor
+        c = out["by_construction" if (r["method"], r["metric"]) in exclude else role]
+        c["n"] += 1
+        c["agree"] += int(ok)
+        bm = c["by_method"].setdefault(r["method"], [0, 0])
+        bm[0] += int(ok)
+        bm[1] += 1
+    return out
 
 
 # --------------------------------------------------------------------------- figures
@@ -263,12 +339,14 @@ def fig_sweep(sweep_rows, table, distances, fig_dir) -> str | None:
 
 _CSS = """body{font-family:system-ui,sans-serif;max-width:1250px;margin:2em auto;padding:0 1em;color:#222}
 table{border-collapse:collapse;margin:0.6em 0 1.4em;font-size:0.9em}th,td{border:1px solid #ccc;padding:3px 7px;
-text-align:right}th{background:#f2f2f2}td.l,th.l{text-align:left}td.pub{color:#666}.ok{color:#1a7f37;font-weight:600}
+text-align:right}th{background:#f2f2f2}td.fit{background:#fdf6e3}td.l,th.l{text-align:left}td.pub{color:#666}.ok{color:#1a7f37;font-weight:600}
 .no{color:#c62828;font-weight:600}.na{color:#777}img{max-width:100%}code{background:#f4f4f4;padding:0 3px}
 .small{font-size:0.85em;color:#555}"""
 
 
-def _table_html(metric, table, distances) -> str:
+def _table_html(metric, table, distances, roles=None) -> str:
+    """Simulated beside published; a simulated value whose published number a fit used is labelled fitted."""
+    roles = roles or {}
     nd = 1
     head = "<tr><th>distance (m)</th>" + "".join(
         f"<th>{METHOD_LABELS[m]}<br>sim.</th><th>{METHOD_LABELS[m]}<br>paper</th>" for m in METHOD_LABELS) + "</tr>"
@@ -276,23 +354,54 @@ def _table_html(metric, table, distances) -> str:
     for d in distances:
         cells = []
         for m in METHOD_LABELS:
-            cells.append(f"<td>{format_number(table.get((m, metric, d)), nd)}</td>")
+            fit = roles.get((m, metric, d)) == "fitted"
+            cells.append(f"<td{' class=fit' if fit else ''}>{format_number(table.get((m, metric, d)), nd)}"
+                         f"{' <i>fitted</i>' if fit else ''}</td>")
             cells.append(f"<td class='pub'>{format_number(PUBLISHED[metric][m].get(d), nd)}</td>")
         body.append(f"<tr><td>{d:.1f}</td>{''.join(cells)}</tr>")
     return f"<h3>{html.escape(METRIC_LABELS[metric])}</h3><table>{head}{''.join(body)}</table>"
 
 
-def _checks_html(sim_checks, pub_checks) -> str:
+def _checks_html(sim_checks, pub_checks, roles=None) -> str:
+    roles = roles or {}
+
     def mark(ok):
         return {True: "<span class='ok'>yes</span>", False: "<span class='no'>no</span>",
                 None: "<span class='na'>n/a</span>"}[ok]
     rows = []
     for s, p in zip(sim_checks, pub_checks):
+        fit = [f"{METHOD_LABELS.get(m, m)} {m2.split('_')[0]} {d:.1f} m" for m, m2, d in s.get("uses", [])
+               if roles.get((m, m2, d)) == "fitted"]
         rows.append(f"<tr><td class='l'><b>{html.escape(s['name'])}</b><br><span class='small'>"
                     f"{html.escape(s['rule'])}</span></td><td>{mark(s['ok'])}</td><td class='l small'>"
-                    f"{html.escape(s['detail'])}</td><td>{mark(p['ok'])}</td></tr>")
+                    f"{html.escape(s['detail'])}</td><td>{mark(p['ok'])}</td>"
+                    f"<td class='l small'>{html.escape(', '.join(fit)) or 'none'}</td></tr>")
     return ("<table><tr><th class='l'>published pattern</th><th>simulated</th><th class='l'>simulated values</th>"
-            "<th>paper</th></tr>" + "".join(rows) + "</table>")
+            "<th>paper</th><th class='l'>fitted numbers it reads</th></tr>" + "".join(rows) + "</table>")
+
+
+def _by_construction_html(items) -> str:
+    lis = "".join(f"<li><b>{html.escape(i['name'])}</b>: {html.escape(i['statement'])}. <span class='small'>"
+                  f"({html.escape(i['detail'])})</span></li>" for i in items)
+    return ("<h3>By construction (not findings)</h3><p class='small'>These follow from FusionV1's definition "
+            "and cannot fail; they are not counted as reproduced behaviour.</p><ul>" + lis + "</ul>")
+
+
+def _headline_html(h) -> str:
+    f = h["factor"]
+
+    def line(role):
+        c = h[role]
+        per = ", ".join(f"{METHOD_LABELS.get(m, m)} {a}/{n}" for m, (a, n) in c["by_method"].items())
+        return f"{c['agree']} of {c['n']} within x{f:g} of the published value" + (f" ({per})" if per else "")
+    return ("<h2>Headline: predicted numbers</h2>"
+            f"<p><b>Predicted</b> (no calibration used the published number): {line('predicted')}.</p>"
+            f"<p class='small'><i>Fitted</i> (a calibration used the published number; agreement partly built in, "
+            f"no evidence): {line('fitted')}.</p>"
+            f"<p class='small'>Not counted, by construction (FusionV1's numbers repeat the monocular and Pepper "
+            f"ones on a subset of pixels; the monocular output is dense): {line('by_construction')}. Roles: column "
+            "<code>role</code> of results.csv, assigned by <code>simsensors.studies.validation</code> "
+            "(docs/validation.md).</p>")
 
 
 def _inputs_html(input_rows) -> str:
@@ -359,6 +468,10 @@ def write_report(out, rows, input_rows=(), sweep_rows=(), pairs=None, run_info=N
                  for d, v in col.items()}
     sim_checks = pattern_checks(table, distances)
     pub_checks = pattern_checks(pub_table, distances)
+    fitted = fitted_numbers("pepper")
+    roles = {(m, metric, d): role_of("pepper", m, metric, d, fitted=fitted)
+             for metric in METRIC_LABELS for m in METHOD_LABELS for d in set(distances) | set(_DIST)}
+    headline = headline_agreement(rows)
     figs = {"metrics": fig_metrics(table, distances, fig_dir), "maps": fig_maps(pairs or {}, fig_dir),
             "inputs": fig_inputs(list(input_rows), fig_dir),
             "sweep": fig_sweep(list(sweep_rows), table, distances, fig_dir)}
@@ -401,10 +514,15 @@ def write_report(out, rows, input_rows=(), sweep_rows=(), pairs=None, run_info=N
         "IEEE Access 7, tables 1-3. All measures on the board pixels of the 640 x 480 colour "
         "grid.</p>",
         _sensor_notes(run_info.get("sensors", {})),
-        "<h2>Published pattern</h2>", _checks_html(sim_checks, pub_checks),
-        "<p class='small'>Each rule is evaluated on the simulated values and, for comparison, on the paper's.</p>",
+        _headline_html(headline),
+        "<h2>Published pattern</h2>", _checks_html(sim_checks, pub_checks, roles),
+        "<p class='small'>Each rule is evaluated on the simulated values and, for comparison, on the paper's; "
+        "the last column names the fitted numbers a rule reads.</p>",
+        _by_construction_html(by_construction(table, distances)),
         "<h2>Tables</h2>",
-        *[_table_html(m, table, sorted(set(distances) | set(_DIST))) for m in METRIC_LABELS],
+        "<p class='small'>Simulated values marked <i>fitted</i>: a calibration used the published number beside "
+        "it; every other simulated value is predicted.</p>",
+        *[_table_html(m, table, sorted(set(distances) | set(_DIST)), roles) for m in METRIC_LABELS],
         "<p class='small'>'-': distance not simulated in this run.</p>" if set(_DIST) - set(distances) else "",
         img("metrics", "metrics against distance"),
         "<h2>FusionV2 per distance</h2>", details, img("maps", "depth maps and FusionV2 sources"),

@@ -18,7 +18,9 @@ method for improved 3D perception", IEEE Access 7, 2019, section V and tables 1-
    * ``distance_rmse_mm``: RMSE to the TRUE board plane (the paper: laser-measured distance),
    * ``density_pct``: valid share of the board's pixels;
 
-3. writes ``results.csv`` (long format: method, distance_m, metric, value, unit, published, ...), the
+3. writes ``results.csv`` (long format: method, distance_m, metric, value, unit, published, role, ...;
+   ``role`` is ``fitted`` where a calibration used the published number, else ``predicted``:
+   :func:`simsensors.studies.validation.role_of`, docs/validation.md), the
    figures and ``report.html`` with the simulated tables beside the published ones
    (:mod:`simsensors.studies.pepper.report`), and ``study.json`` (parameters, alignments, timings);
 4. beyond the paper (skipped with ``quick``): the same fusion with the standalone ``xtion`` and the
@@ -45,6 +47,7 @@ from ...metrology import fit_plane_ransac, planarity_rmse, plane_rmse_to_truth
 from ...scene import list_scenes, load_scene
 from ...sensors import list_sensors, make_sensor
 from ..common import study_output, write_csv, write_study_marker
+from ..validation import fitted_numbers, role_of
 from .report import PUBLISHED, write_report
 
 __all__ = ["PEPPER_DISTANCES_M", "QUICK_DISTANCES_M", "METHODS", "METRICS", "RESULT_COLUMNS", "SWEEP",
@@ -56,7 +59,7 @@ PEPPER_DISTANCES_M = (1.0, 1.5, 2.0, 2.5, 3.0, 3.5)   # Bauer et al. 2019, table
 QUICK_DISTANCES_M = (1.0, 2.0, 3.5)
 METHODS = ("pepper", "monocular", "fusion_v1", "fusion_v2")
 METRICS = {"planarity_rmse_mm": "mm", "distance_rmse_mm": "mm", "density_pct": "%"}
-RESULT_COLUMNS = ("method", "distance_m", "metric", "value", "unit", "published", "scene", "depth_sensor",
+RESULT_COLUMNS = ("method", "distance_m", "metric", "value", "unit", "published", "role", "scene", "depth_sensor",
                   "mono_sensor", "segmentation", "n_points", "seed")
 INPUT_COLUMNS = ("depth_sensor", "method", "distance_m", "metric", "value", "unit", "n_points", "seed")
 SWEEP_COLUMNS = ("parameter", "parameter_value", "distance_m", "metric", "value", "unit", "seed")
@@ -430,6 +433,9 @@ def _run_pepper_study(out: Path, quick: bool, config: PepperConfig, provider: Pr
     """:func:`run_pepper_study` in its locked output folder."""
     names = find_pepper_scenes(provider.scene_names())
     rows, per_distance, pairs = [], {}, {}
+    # which published numbers the calibrations used (read once: the cover's provenance, monocular.CALIBRATION).
+    # Keyed on the method, not the sensor: a study run with other sensors keeps the labels (conservative).
+    fitted = fitted_numbers("pepper")
     for d in distances:
         name = names[round(d, 3)]
         scene = provider.scene(name)
@@ -443,7 +449,8 @@ def _run_pepper_study(out: Path, quick: bool, config: PepperConfig, provider: Pr
             m = res["metrics"][method]
             for metric, unit in METRICS.items():
                 rows.append({"method": method, "distance_m": d, "metric": metric, "value": m[metric], "unit": unit,
-                             "published": PUBLISHED[metric][method].get(d), "scene": name,
+                             "published": PUBLISHED[metric][method].get(d),
+                             "role": role_of("pepper", method, metric, d, fitted=fitted), "scene": name,
                              "depth_sensor": config.depth_sensor, "mono_sensor": config.mono_sensor,
                              "segmentation": config.segmentation, "n_points": m["n_points"], "seed": config.seed})
         per_distance[d] = {**res["info"], "scene": name, "capture_s": t1 - t0, "fusion_and_measures_s": t2 - t1}
