@@ -18,6 +18,15 @@ def test_the_table_covers_every_sensor_and_states_where_it_comes_from():
             assert [p["z_m"] for p in surface["0"]] == [0.5, 1.0, 2.0, 3.0]
 
 
+def test_every_preset_of_every_sensor_has_its_bands():
+    t = error_table()["sensors"]
+    for name in ss.list_sensors():
+        cls = sensor_class(name)
+        want = {cls.default_preset or "default", *cls.presets}
+        assert want <= set(t[name]), f"{name}: no bands for {sorted(want - set(t[name]))}: run " \
+                                     f"tools/measure_error_bands.py --sensors {name} --presets --install"
+
+
 def test_the_ideal_sensor_is_exact_and_interpolation_is_linear():
     assert expected_error("ideal", 2.5, 30.0, "dark")["sigma_m"] == 0.0
     pts = error_table()["sensors"]["d415"]["default"]["matte"]["0"]

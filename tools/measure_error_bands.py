@@ -87,8 +87,21 @@ def measure(frame, roi: float) -> dict:
 
 
 def install(result: dict) -> Path:
-    """Write ``result`` as ``simsensors/sensors/error_bands_table.py`` (the table the package reads)."""
+    """Write ``result`` into ``simsensors/sensors/error_bands_table.py`` (the table the package reads): the
+    sensors and presets measured replace theirs, the others stay; ``measured_with`` records, per sensor and
+    preset, the simsensors version and seeds of its bands."""
     dst = Path(__file__).resolve().parents[1] / "simsensors" / "sensors" / "error_bands_table.py"
+    from simsensors.sensors.error_bands import error_table
+    old = error_table()
+    merged = {**old, **{k: v for k, v in result.items() if k != "sensors"}}
+    merged["sensors"] = {n: dict(p) for n, p in old.get("sensors", {}).items()}
+    merged["measured_with"] = {n: dict(p) for n, p in old.get("measured_with", {}).items()}
+    for name, presets in result["sensors"].items():
+        for preset, bands in presets.items():
+            merged["sensors"].setdefault(name, {})[preset] = bands
+            merged["measured_with"].setdefault(name, {})[preset] = {"version": result["version"],
+                                                                    "seeds": result["seeds"]}
+    result = merged
     dst.write_text('"""Expected depth error bands measured on the simulator by tools/measure_error_bands.py '
                    '--install.\n\nDo not edit: run the tool again. Its docstring describes the scene, region and '
                    'statistics."""\n\n'
