@@ -11,7 +11,22 @@ use to decide whether the simulation shows it, and carries a check function over
 (:class:`Results`, rows of ``results.csv``). A check returns an :class:`Outcome`: ``reproduced``,
 ``partly reproduced``, ``not reproduced`` or ``not available`` (the sensor or the experiment did not
 run), with the numbers it decided on. The criteria are our reading of qualitative statements; their
-thresholds are the constants below, chosen once and not tuned to the results.
+thresholds are the constants of :mod:`.results`. Each finding names where the thesis states it (``source``:
+section, figure or table) and paraphrases that statement (``statement``); the report prints both beside the
+criterion.
+
+The criteria were not all fixed before simulated results were seen: the thresholds were set with the first
+study (December 2026) and several criteria were changed afterwards, some after a run had shown a status. Every
+such change is recorded with its finding (``history``: :class:`~.results.CriterionChange`, the earlier
+criterion, the reason from the thesis' text and the earlier check function), and the report gives the status
+under the earlier criterion beside the current one, so that a change that turned a status can be seen and
+judged. The changes named by issue 32 (2c's median rule, 3a on E_f_z, the truth ROI's outline ring behind 2a
+and 4a) and the fixes of 1d, 5a and 8a made for it are recorded this way.
+
+A finding is counted by the robust rule (:func:`robust_status`): in a study with repeats (``--repeats N``) its
+status is the worst of its statuses on the repeats alone, so it counts as reproduced only where it holds on
+every repeat; a study with one capture per configuration gives each status as it is, labelled single-seed, and
+a quick study's statuses are labelled indicative (:func:`judge_findings`, :func:`headline`).
 
 Every check compares the configurations the thesis itself used (:data:`THESIS_PRESETS`: the ToF in its
 default configuration, the D415 and the OAK-D-Lite in their High Accuracy and High Density presets). The
@@ -32,11 +47,13 @@ thesis' decision diagrams, computed rather than copied.
 """
 from __future__ import annotations
 
+import dataclasses
 
 import numpy as np
 
 from .guidance import decision_guidance
-from .results import (D415, DIST_METRIC, FINE_DISTANCE_SHARE, FLAT_MEDIAN_MM, GOOD_SPHERE_MM, LARGE_SPACING_MM,
+from .results import (D415, DIST_METRIC, PUBLISHED_PEDAL_FRAMES, SHORT_RANGE_MM, CriterionChange,
+                      FINE_DISTANCE_SHARE, FLAT_MEDIAN_MM, GOOD_SPHERE_MM, LARGE_SPACING_MM,
                       MEANINGLESS_RADIUS_SHARE, METAL_SETS, NO_TREND_MM, NOISY_FACTOR, NOT_AVAILABLE, NOT_REPRODUCED,
                       OAK, OAK_WALL_SHARE, PARTLY, POCKET_DEPTH_BAND, PUBLISHED_PEDAL_E_M_MM, PUBLISHED_PEDAL_POINTS,
                       PUBLISHED_TOF_OVER_MM, REFERENCE_SENSOR, REPRODUCED, SAME_ORDER_FACTOR, SPHERE_RADIUS_MM,
@@ -66,6 +83,17 @@ __all__ = [
     "thesis_results",
     "evaluate_findings_per_repeat",
     "repeat_summary",
+    "robust_status",
+    "judge_findings",
+    "headline",
+    "Judgement",
+    "CriterionChange",
+    "SOURCES",
+    "HISTORY",
+    "STATUS_ORDER",
+    "ROBUST",
+    "SINGLE_SEED",
+    "INDICATIVE",
 ]
 
 
@@ -108,6 +136,41 @@ def _check_tof_wood_fair(res: Results) -> Outcome:
 
 
 def _check_d415_spheres(res: Results) -> Outcome:
+    """Radius and spacing good per preset and sphere set, and no distance trend within any sphere set over the
+    distances that set was shot at (thesis section 5.1 states both per dataset; a set shot at one distance has
+    no trend to judge)."""
+    cfgs = [c for c in res.configs(D415) if res.select(experiment="spheres", sensor=D415, preset=c[1]).rows]
+    if not cfgs:
+        return Outcome.na("no D415 sphere results")
+    n_ok, n_tot, parts, nums = 0, 0, [], {}
+    for _, p in cfgs:
+        good, trend_ok, judged, txt = True, True, False, []
+        for sset in res.unique("sphere_set", experiment="spheres", sensor=D415, preset=p):
+            er = res.mean("E_r", experiment="spheres", sensor=D415, preset=p, sphere_set=sset)
+            es = res.mean("E_s", experiment="spheres", sensor=D415, preset=p, sphere_set=sset)
+            good &= _finite(er) and _finite(es) and er <= GOOD_SPHERE_MM and es <= GOOD_SPHERE_MM
+            t = f"{sset}: E_r {_fmt(er)}, E_s {_fmt(es)}"
+            nums[f"{p}/{sset}"] = {"E_r": er, "E_s": es}
+            for m in ("E_r", "E_s"):
+                byd = res.by_distance(m, experiment="spheres", sensor=D415, preset=p, sphere_set=sset)
+                near, far, diff = _trend(byd)
+                if _finite(diff):
+                    judged = True
+                    tol = _trend_tolerance(np.mean(list(byd.values())))
+                    trend_ok &= abs(diff) <= tol
+                    t += (f", {m} change {int(min(byd))}->{int(max(byd))} mm {diff:+.2f} mm (no trend within "
+                          f"+-{tol:.2f})")
+            if len(res.unique("distance_mm", experiment="spheres", sensor=D415, preset=p, sphere_set=sset)) < 2:
+                t += " (one distance: no trend to judge)"
+            txt.append(t)
+        n_ok += int(good) + int(judged and trend_ok)
+        n_tot += 1 + int(judged)
+        parts.append(f"{label(D415, p)}: " + "; ".join(txt))
+    return Outcome(_status(n_ok, n_tot), " | ".join(parts), nums)
+
+
+def _check_d415_spheres_pooled(res: Results) -> Outcome:
+    """1d's criterion until issue 32: the distance trend pooled over the sphere sets of a preset."""
     cfgs = [c for c in res.configs(D415) if res.select(experiment="spheres", sensor=D415, preset=c[1]).rows]
     if not cfgs:
         return Outcome.na("no D415 sphere results")
@@ -242,10 +305,31 @@ def _check_oak_flat(res: Results) -> Outcome:
                    {"near": near, "far": far, "median_near": med_near, "median_far": med_far})
 
 
-def _check_incidence_wood(res: Results) -> Outcome:
+def _check_oak_flat_mean(res: Results) -> Outcome:
+    """2c's criterion until 2026-12-14 (6b7032a): "flat far" on the mean E_f (lower at the farthest distance than
+    at the nearest)."""
+    byd = res.by_distance("E_f", experiment="board", sensor=OAK, angle_deg=0.0)
+    if len(byd) < 2:
+        return Outcome.na("needs OAK-D-Lite board E_f at 0 deg at two or more distances")
+    near, far, _ = _trend(byd)
+    d0 = min(byd)
+    others = [res.mean("E_f", experiment="board", sensor=s, angle_deg=0.0, distance_mm=d0) for s in (TOF, D415)]
+    others = [o for o in others if _finite(o)]
+    noisy_near = bool(others) and near > max(others)
+    ev = (f"OAK-D-Lite mean E_f at 0 deg: {_fmt(near)} at {int(d0)} mm (ToF/D415 there: "
+          f"{', '.join(_fmt(o) for o in others) or 'n/a'}), {_fmt(far)} at {int(max(byd))} mm")
+    return Outcome(_status(int(noisy_near) + int(far < near), 2), ev, {"near": near, "far": far})
+
+
+def _check_incidence_wood_perpendicular(res: Results) -> Outcome:
+    """3a's criterion until 2026-12-17 (c69e446): the ratio of the perpendicular E_f."""
+    return _check_incidence_wood(res, metric="E_f")
+
+
+def _check_incidence_wood(res: Results, metric: str | None = None) -> Outcome:
     # across angles the thesis' own formula counts (its eq. 3.5, distance along z: E_f_z = E_f / |n_z|, 2x at
     # 60 deg for the same perpendicular scatter); results without it fall back to E_f
-    m = "E_f_z" if res.select(metric="E_f_z", experiment="board").rows else "E_f"
+    m = metric or ("E_f_z" if res.select(metric="E_f_z", experiment="board").rows else "E_f")
     n_ok, n_tot, parts = 0, 0, []
     for s in (D415, TOF):
         r0 = res.by_distance(m, experiment="board", sensor=s, angle_deg=0.0)
@@ -331,6 +415,28 @@ def _ed_thesis(res, exp, sensor, **f) -> dict:
 
 
 def _check_all_fine_near(res: Results) -> Outcome:
+    """Every thesis sensor's board distance within :data:`FINE_DISTANCE_SHARE` at 0 deg in every shot of the
+    short range: below :data:`SHORT_RANGE_MM`, where section 5.3.1 has the ToF start to deviate."""
+    n_ok, n_tot, parts = 0, 0, []
+    for s in THESIS_SENSORS:
+        byd = {d: v for d, v in _ed(res, "board", s, angle_deg=0.0).items() if d < SHORT_RANGE_MM}
+        if not byd:
+            continue
+        n_tot += 1
+        ok = all(abs(v) <= FINE_DISTANCE_SHARE * d for d, v in byd.items())
+        n_ok += int(ok)
+        th = _ed_thesis(res, "board", s, angle_deg=0.0)
+        parts.append(f"{s}: E_d_vs_truth " + ", ".join(f"{_fmt(v)} (E_d {_fmt(th.get(d))}) at {int(d)} mm"
+                                                       for d, v in byd.items()))
+    if not n_tot:
+        return Outcome.na(f"needs board distance results at 0 deg below {SHORT_RANGE_MM:.0f} mm (the short range "
+                          "of thesis section 5.3.1; the quick study shoots the board at 1 and 3 m only)")
+    return Outcome(_status(n_ok, n_tot), "; ".join(parts), {})
+
+
+def _check_all_fine_nearest(res: Results) -> Outcome:
+    """5a's criterion until issue 32: the nearest distance shot at 0 deg, whatever it is (1 m in the quick
+    study, where section 5.3.1 has the ToF deviate already)."""
     n_ok, n_tot, parts = 0, 0, []
     for s in THESIS_SENSORS:
         byd = _ed(res, "board", s, angle_deg=0.0)
@@ -543,10 +649,28 @@ def _pedal(res, sensor, preset=None, pipeline="thesis"):
     return res.select(**f)
 
 
-def _check_d415_pedal(res: Results) -> Outcome:
+def _check_d415_pedal_any_scan(res: Results) -> Outcome:
+    """8a's criterion until issue 32: counted on a scan of any length."""
+    return _check_d415_pedal(res, full_scan_only=False)
+
+
+def _check_d415_pedal(res: Results, full_scan_only: bool = True) -> Outcome:
+    """E_m, point count and registration of the D415's thesis-pipeline scans. The thesis fused 100 frames
+    (section 4.7); a shorter scan (the quick study's) accumulates less drift and fewer points, so there the
+    status is indicative only and not counted (``Outcome.counted``)."""
     cfgs = [c for c in res.configs(D415) if _pedal(res, D415, c[1]).rows]
     if not cfgs:
         return Outcome.na("no D415 pedal scan")
+    frames = [_pedal(res, D415, p).mean("n_frames") for _, p in cfgs]
+    short = [int(n) for n in frames if _finite(n) and n < PUBLISHED_PEDAL_FRAMES]
+    o = _check_d415_pedal_scans(res, cfgs)
+    if short and full_scan_only:
+        return Outcome(o.status, f"scan of {min(short)} frames, shorter than the thesis' {PUBLISHED_PEDAL_FRAMES} "
+                       "(section 4.7): indicative, not counted; " + o.evidence, o.numbers, counted=False)
+    return o
+
+
+def _check_d415_pedal_scans(res: Results, cfgs) -> Outcome:
     lo, hi = PUBLISHED_PEDAL_E_M_MM / SAME_ORDER_FACTOR, PUBLISHED_PEDAL_E_M_MM * SAME_ORDER_FACTOR
     n_ok, parts = 0, []
     for _, p in cfgs:
@@ -616,8 +740,9 @@ FINDINGS: tuple = (
     Finding("1c", 1, "ToF on matte wooden spheres is fair",
             "ToF E_s on wood <= half of E_s on metal, and E_r on wood <= E_r on metal", _check_tof_wood_fair),
     Finding("1d", 1, "D415 fits radius and spacing well on every material, without a distance trend",
-            f"per preset and sphere set E_r, E_s <= {GOOD_SPHERE_MM} mm; change over distance <= "
-            f"max({NO_TREND_MM} mm, {100 * TREND_SHARE:.0f} % of the mean)", _check_d415_spheres),
+            f"per preset and sphere set E_r, E_s <= {GOOD_SPHERE_MM} mm; within each sphere set, over the distances "
+            f"that set was shot at, change over distance <= max({NO_TREND_MM} mm, {100 * TREND_SHARE:.0f} % of the "
+            "set's mean)", _check_d415_spheres),
     Finding("1e", 1, "OAK-D-Lite sphere clouds are too noisy to fit spheres",
             f"half the sphere fits fail, or the mean E_r of the others is >= {100 * MEANINGLESS_RADIUS_SHARE:.0f} % "
             "of the radius", _check_oak_spheres),
@@ -642,7 +767,8 @@ FINDINGS: tuple = (
     Finding("4b", 4, "Concrete wall: OAK-D-Lite comparable to the others at low range",
             f"OAK's wall E_f at 0 deg within 1 m <= {NOISY_FACTOR} x the best of ToF and D415", _check_oak_wall_near),
     Finding("5a", 5, "Board distance: every sensor fine at 0 deg and short range",
-            f"|E_d_vs_truth| <= {100 * FINE_DISTANCE_SHARE:.0f} % of the distance at the nearest distance, 0 deg",
+            f"|E_d_vs_truth| <= {100 * FINE_DISTANCE_SHARE:.0f} % of the distance at 0 deg in every shot below "
+            f"{SHORT_RANGE_MM:.0f} mm (the short range: the ToF deviates from about 1 m on)",
             _check_all_fine_near),
     Finding("5b", 5, "Board distance: ToF overestimates from about 1 m on, growing with distance",
             "-E_d_vs_truth > 1 % of d at every distance >= 1 m (0 deg), and larger at the farthest distance than "
@@ -683,7 +809,8 @@ FINDINGS: tuple = (
             _check_distance_10x10),
     Finding("8a", 8, "Pedal: D415 completes the multi-view scan, E_m about 2.0 mm with about 5000 points, both presets",
             f"thesis pipeline E_m and the scan's point count within a factor {SAME_ORDER_FACTOR:.0f} of 2.0 mm and "
-            f"{PUBLISHED_PEDAL_POINTS} points, and registered (fitness >= 0.5), for both D415 presets",
+            f"{PUBLISHED_PEDAL_POINTS} points, and registered (fitness >= 0.5), for both D415 presets; judged on "
+            f"a scan of the thesis' {PUBLISHED_PEDAL_FRAMES} frames (a shorter scan: indicative, not counted)",
             _check_d415_pedal),
     Finding("8b", 8, "Pedal: the ToF distorts on glossy surfaces at high incidence, so rigid ICP fails",
             f"thesis pipeline: registration fails (fitness < 0.5), or E_m >= {NOISY_FACTOR} x D415's",
@@ -697,21 +824,161 @@ FINDINGS: tuple = (
 )
 
 
-# every criterion is judged on the thesis' configurations (module docstring)
-FINDINGS = tuple(Finding(f.id, f.item, f.claim, f.criterion, _on_thesis_configs(f.check)) for f in FINDINGS)
+#: where the thesis states each finding (section, figure; the thesis text used has no page numbers) and our
+#: paraphrase of the statement (not a quotation)
+SOURCES = {
+    "1a": ("section 5.1, figure 5.1 (also figure 4.5)",
+           "On both datasets of shiny metal spheres the ToF bends the spheres into cones, which the large spacing "
+           "error shows."),
+    "1b": ("section 5.1, figure 5.1",
+           "The ToF's radius error appears to shrink as the distance grows, probably because the reflection "
+           "gets weaker."),
+    "1c": ("section 5.1, figure 5.1",
+           "On the matte wooden spheres the ToF's error is much smaller; it captures those spheres fairly well."),
+    "1d": ("section 5.1, figure 5.1",
+           "The D415 gets radius and spacing right on shiny and matte spheres alike, with no systematic change "
+           "over the distances measured (500-800 mm, section 4.4)."),
+    "1e": ("section 5.1, figures 5.1 and 4.5",
+           "The OAK-D-Lite's sphere clouds are so noisy that they do not look like sphere caps, so RANSAC cannot "
+           "fit the spheres accurately."),
+    "2a": ("section 5.2.1, figure 5.2",
+           "With the board parallel to the sensor, the ToF distorts the flat form least of the three cameras."),
+    "2b": ("section 5.2.1, figure 5.2",
+           "Near, the D415 is about as flat as the ToF; with distance it distorts progressively more, with both "
+           "presets."),
+    "2c": ("section 5.2.1, figure 5.2",
+           "Near, the OAK-D-Lite's board is very noisy; far, it places the whole board at one depth, i.e. perfectly "
+           "flat, and the box plot's mean sits above zero only because of a few outliers."),
+    "3a": ("section 5.2.1, figure 5.2",
+           "At higher incidence the D415 and the ToF both distort the board strongly, put down to the angle "
+           "together with the wood's surface; near, the two are again similar."),
+    "3b": ("section 5.2.1, figure 5.2",
+           "At higher incidence the OAK-D-Lite no longer gives a uniform depth and has the largest flat-form "
+           "error."),
+    "4a": ("section 5.2.2, figure 5.3",
+           "The ToF and the D415 are far flatter on the concrete wall than on the wooden board; why is left open "
+           "(surface texture, IR reflectivity)."),
+    "4b": ("section 5.2.2, figure 5.3",
+           "The concrete's many visual key points let the OAK-D-Lite do much better, on a par with the other two "
+           "cameras at low range."),
+    "5a": ("section 5.3.1, figure 5.4",
+           "At 0 deg all three cameras get the board's mean distance about right at short range; the same "
+           "section has the ToF depart from the truth from about 1000 mm on, so short range is below that."),
+    "5b": ("section 5.3.1, figure 5.4",
+           "From about 1000 mm the ToF departs clearly from the truth and reads the board ever farther with "
+           "distance."),
+    "5c": ("section 5.3.1, figure 5.4",
+           "At high incidence the ToF's overestimate is much larger: about 700 mm at 60 deg and 3000 mm."),
+    "5d": ("section 5.3.1, figure 5.4", "The D415 measures the board's mean distance accurately."),
+    "5e": ("section 5.3.1, figures 5.4 and 5.5",
+           "At 0 deg the OAK-D-Lite matches the others; as angle and distance grow it reads the board a little "
+           "short, for a reason the point counts do not explain."),
+    "6a": ("section 5.3.2, figure 5.6",
+           "On the wall the ToF and the D415 get the mean distance reasonably at 0 and 30 deg, with larger errors "
+           "at 60 deg."),
+    "6b": ("section 5.3.2, figure 5.6",
+           "The OAK-D-Lite's wall distance has a large systematic error at every angle, roughly 10-25 % of the "
+           "distance between 2000 and 3000 mm."),
+    "7a": ("section 5.4, figure 5.8",
+           "The OAK-D-Lite could not tell the pocket from the top face: the uniformly black parts offer no key "
+           "points."),
+    "7b": ("section 5.4.1, figure 5.9", "The ToF resolved the narrow pockets with reasonable accuracy."),
+    "7c": ("section 5.4.1, figure 5.9",
+           "The D415 could not scan the narrowest cuts, which its projected pattern is not dense enough for."),
+    "7d": ("section 5.4.1, figure 5.9", "As the pockets get wider, the ToF and the D415 reach similar accuracy."),
+    "7e": ("section 5.4, figure 5.8",
+           "Within the distances used, distance matters much only for the 10 x 10 mm pocket."),
+    "8a": ("section 5.5, figure 5.10; section 4.7 (100 consecutive frames from about 500 mm)",
+           "Only the D415 completed the free-form scan; its High Accuracy and High Density scans hold 4993 and "
+           "5561 points and both have a mean error of 2.0 mm."),
+    "8b": ("section 4.7, figure 4.18",
+           "The ToF distorts the glossy pedal at high incidence so much that rigid ICP could not register the "
+           "clouds."),
+    "8c": ("section 4.7, figure 4.19",
+           "The OAK-D-Lite's depth maps of the pedal were too noisy for any meaningful error to be measured."),
+    "9": ("section 5.6, figures 5.11 and 5.12; chapter 6",
+          "Decision diagrams for picking a camera for distance and for shape measurement; the discussion calls "
+          "active stereo (the D415) a good choice for accurate depth at low to medium range."),
+}
+
+
+#: criteria changed after simulated results had been seen, oldest first (the module docstring)
+HISTORY = {
+    "1d": (CriterionChange(
+        "issue 32",
+        f"per preset and sphere set E_r, E_s <= {GOOD_SPHERE_MM} mm; change over distance of the preset's sphere "
+        f"rows pooled over the sets <= max({NO_TREND_MM} mm, {100 * TREND_SHARE:.0f} % of the mean)",
+        "section 5.1 states the absence of a distance trend per dataset, and section 4.4 shot every set at every "
+        "distance; the study shoots some sets at fewer distances (the quick study: wood at 500 mm only), so the "
+        "pooled trend compared wood at 500 mm with iron alone at 800 mm",
+        _check_d415_spheres_pooled),),
+    "2a": (CriterionChange(
+        "2026-12-21 (a33e36a, STUDY_VERSION 5)",
+        "the same criterion on a truth ROI that kept the board face's one-pixel outline ring",
+        "section 4.5 segments the board by colour (the RGB-D cameras) or by depth and intensity (the ToF), which "
+        "leaves out the edge pixels whose footprint reaches the room behind; the ring (3 % of the board at 3 m) "
+        "held half of the ToF's and the D415's E_f there",
+        None, "not reproduced (full and quick truth-ROI studies before the change, which were also run before the "
+              "ToF's edge-aware denoiser of the same days; the results no longer hold the ring, so it cannot be "
+              "recomputed)"),),
+    "2c": (CriterionChange(
+        "2026-12-14 (6b7032a)",
+        "OAK E_f at the nearest distance above ToF's and D415's, and its mean E_f lower at the farthest than at "
+        "the nearest",
+        "section 5.2.1 reads the far board as estimated at one depth and puts the box plot's non-zero mean down "
+        "to a few outliers, so the bulk (median) is what it calls flat",
+        _check_oak_flat_mean),),
+    "3a": (CriterionChange(
+        "2026-12-17 (c69e446)",
+        "E_f(60 deg) / E_f(0 deg) >= 2 at matching distances, E_f perpendicular to the fitted plane",
+        "the thesis' flatness error (section 3.5.2, eq. 3.5) is the distance along z to the fitted plane, not the "
+        "perpendicular one. Note: along z an unchanged perpendicular scatter reads 1 / cos 60 deg = 2 x at "
+        "60 deg, the threshold itself, so the current criterion can pass on geometry alone",
+        _check_incidence_wood_perpendicular),),
+    "4a": (CriterionChange(
+        "2026-12-21 (a33e36a, STUDY_VERSION 5)",
+        "the same criterion on a truth ROI that kept the board face's one-pixel outline ring",
+        "as for 2a (section 4.5's segmentation leaves out the outline); the ring had inflated the board's E_f "
+        "and with it the wall / board contrast",
+        None, "partly reproduced (full and quick truth-ROI studies before the change and before the ToF's "
+              "edge-aware denoiser); not recomputable from the results"),),
+    "5a": (CriterionChange(
+        "issue 32",
+        f"|E_d_vs_truth| <= {100 * FINE_DISTANCE_SHARE:.0f} % of the distance at the nearest distance shot, 0 deg",
+        "section 5.3.1 makes the statement for the short range and has the ToF deviate from about 1000 mm on; "
+        "the nearest shot of the quick study is that 1000 mm",
+        _check_all_fine_nearest),),
+    "8a": (CriterionChange(
+        "issue 32",
+        "the same criterion, counted on a scan of any length",
+        "section 4.7 fused 100 consecutive frames; the quick study's 5-frame scan drifts less and holds fewer "
+        "points, so its E_m says little about the thesis' 2.0 mm",
+        _check_d415_pedal_any_scan),),
+}
+
+
+def _as_judged(f: Finding) -> Finding:
+    """``f`` judged on the thesis' configurations (module docstring), with its source, statement and history."""
+    src, stmt = SOURCES[f.id]
+    hist = tuple(dataclasses.replace(h, check=_on_thesis_configs(h.check)) if h.check else h
+                 for h in HISTORY.get(f.id, ()))
+    return dataclasses.replace(f, check=_on_thesis_configs(f.check), source=src, statement=stmt, history=hist)
+
+
+FINDINGS = tuple(_as_judged(f) for f in FINDINGS)
 
 
 def evaluate_findings(results) -> list[tuple[Finding, Outcome]]:
     """Run every check of :data:`FINDINGS` over ``results`` (a :class:`Results` or rows)."""
     res = results if isinstance(results, Results) else Results(results)
-    out = []
-    for f in FINDINGS:
-        try:
-            o = f.check(res)
-        except Exception as e:  # noqa: BLE001 - a broken check is reported, not hidden
-            o = Outcome(NOT_AVAILABLE, f"check failed: {type(e).__name__}: {e}", {})
-        out.append((f, o))
-    return out
+    return [(f, _run_check(f.check, res)) for f in FINDINGS]
+
+
+def _run_check(check, res: Results) -> Outcome:
+    try:
+        return check(res)
+    except Exception as e:  # noqa: BLE001 - a broken check is reported, not hidden
+        return Outcome(NOT_AVAILABLE, f"check failed: {type(e).__name__}: {e}", {})
 
 
 def evaluate_findings_per_repeat(results) -> dict | None:
@@ -723,16 +990,110 @@ def evaluate_findings_per_repeat(results) -> dict | None:
     [status per seed]}}``: how often a behaviour shows when each configuration is captured once, as the
     thesis did."""
     res = results if isinstance(results, Results) else Results(results)
+    subsets = _repeat_subsets(res)
+    if subsets is None:
+        return None
+    out = {f.id: [] for f in FINDINGS}
+    for _, sub in subsets:
+        for f, o in evaluate_findings(sub):
+            out[f.id].append(o.status)
+    return {"seeds": [sd for sd, _ in subsets], "status": out}
+
+
+def _repeat_subsets(res: Results):
+    """``[(seed, Results of that repeat alone)]``, or None with fewer than two repeats (rows without a seed
+    count with every repeat)."""
     seeds = sorted({int(r["seed"]) for r in res.rows if _finite(r.get("seed"))})
     if len(seeds) < 2:
         return None
     unseeded = [r for r in res.rows if not _finite(r.get("seed"))]
-    out = {f.id: [] for f in FINDINGS}
-    for sd in seeds:
-        sub = Results([r for r in res.rows if _finite(r.get("seed")) and int(r["seed"]) == sd] + unseeded)
-        for f, o in evaluate_findings(sub):
-            out[f.id].append(o.status)
-    return {"seeds": seeds, "status": out}
+    return [(sd, Results([r for r in res.rows if _finite(r.get("seed")) and int(r["seed"]) == sd] + unseeded))
+            for sd in seeds]
+
+
+#: statuses from best to worst (the robust rule takes the worst)
+STATUS_ORDER = (REPRODUCED, PARTLY, NOT_REPRODUCED)
+
+
+#: how far a status can be trusted: every repeat of a full study / one capture per configuration / a quick study
+ROBUST, SINGLE_SEED, INDICATIVE = "robust", "single-seed", "indicative"
+
+
+def robust_status(statuses) -> str:
+    """One finding's status over the repeats of a study (its status on each repeat alone, in any order).
+
+    The robust rule: the worst status over the repeats, so ``reproduced`` only where it holds on every repeat,
+    ``partly reproduced`` where every repeat shows at least part of it, ``not reproduced`` where any repeat
+    shows none of it. Repeats on which the finding is ``not available`` do not count, but a status cannot be
+    ``reproduced`` unless it was judged on every repeat (it is then at most ``partly reproduced``); ``not
+    available`` on every repeat (or no statuses) stays ``not available``. One status is returned as it is."""
+    st = list(statuses)
+    judged = [x for x in st if x in STATUS_ORDER]
+    if not judged:
+        return NOT_AVAILABLE
+    worst = max(judged, key=STATUS_ORDER.index)
+    if worst == REPRODUCED and len(judged) < len(st):
+        return PARTLY
+    return worst
+
+
+@dataclasses.dataclass(frozen=True)
+class Judgement:
+    """A finding as the report counts it. ``outcome``: the check on the results (the mean over the repeats);
+    ``per_repeat``: the status on each repeat alone (None with one repeat); ``status``: the counted status
+    (:func:`robust_status` of ``per_repeat``, else the outcome's); ``label``: :data:`ROBUST` (every repeat of a
+    full study), :data:`SINGLE_SEED` or :data:`INDICATIVE` (a quick study); ``counted``: False where the
+    status is indicative whatever the study (``Outcome.counted``: 8a on a short scan); ``previous``: per entry of
+    the finding's history, the status under that earlier criterion by the same rule (the recorded status where
+    the earlier check cannot run on these results)."""
+
+    finding: Finding
+    outcome: Outcome
+    per_repeat: list | None
+    status: str
+    label: str
+    counted: bool
+    previous: tuple
+
+
+def _judge_check(check, res: Results, subsets) -> tuple[Outcome, list | None, str]:
+    o = _run_check(check, res)
+    if subsets is None:
+        return o, None, o.status
+    per = [_run_check(check, sub).status for _, sub in subsets]
+    return o, per, robust_status(per)
+
+
+def judge_findings(results, quick: bool = False) -> list[Judgement]:
+    """Every finding of :data:`FINDINGS` judged by the robust rule (module docstring), with the statuses under
+    its earlier criteria. ``quick``: the results are a quick study's (every status :data:`INDICATIVE`)."""
+    res = results if isinstance(results, Results) else Results(results)
+    subsets = _repeat_subsets(res)
+    label_ = INDICATIVE if quick else (ROBUST if subsets else SINGLE_SEED)
+    out = []
+    for f in FINDINGS:
+        o, per, st = _judge_check(f.check, res, subsets)
+        prev = []
+        for h in f.history:
+            if h.check is None:
+                prev.append((h, h.recorded or NOT_AVAILABLE, False))
+            else:
+                prev.append((h, _judge_check(h.check, res, subsets)[2], True))
+        out.append(Judgement(f, o, per, st, label_ if o.counted else INDICATIVE, o.counted, tuple(prev)))
+    return out
+
+
+def headline(judgements) -> dict:
+    """The report's headline: ``{"label": ..., "counts": {status: n}, "not_counted": [finding id, ...]}`` over
+    the counted findings (:func:`judge_findings`)."""
+    js = list(judgements)
+    counts = {st: 0 for st in (*STATUS_ORDER, NOT_AVAILABLE)}
+    for j in js:
+        if j.counted:
+            counts[j.status] += 1
+    labels = {j.label for j in js if j.counted}
+    return {"label": labels.pop() if len(labels) == 1 else (INDICATIVE if INDICATIVE in labels else SINGLE_SEED),
+            "counts": counts, "not_counted": [j.finding.id for j in js if not j.counted]}
 
 
 def repeat_summary(statuses) -> str:

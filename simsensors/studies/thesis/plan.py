@@ -19,7 +19,8 @@ from ...sensors import list_sensors, sensor_class
 EXPERIMENTS = ("spheres", "board", "wall", "cuboid", "pedal")
 
 RESULT_COLUMNS = ("experiment", "sensor", "preset", "scene", "artefact", "material", "distance_mm", "angle_deg",
-                  "pocket", "sphere_set", "pipeline", "roi", "metric", "value", "unit", "n_points", "seed", "note")
+                  "pocket", "sphere_set", "pipeline", "roi", "metric", "value", "unit", "n_points", "seed", "note",
+                  "role")   # role: fitted or predicted (simsensors.studies.thesis.roles)
 
 #: Configurations the quick study keeps: a scene is kept when its meta matches one of the dicts of its
 #: experiment. Chosen so that every finding (:data:`simsensors.studies.thesis.findings.FINDINGS`) has the

@@ -35,8 +35,10 @@ from .findings import (
     THESIS_SENSORS,
     Results,
     decision_guidance,
-    evaluate_findings,
-    evaluate_findings_per_repeat,
+    INDICATIVE,
+    ROBUST,
+    headline,
+    judge_findings,
     label,
     repeat_summary,
 )
@@ -563,17 +565,77 @@ def _colfmt(k, v) -> str:
     return str(v)
 
 
-def _write_findings_csv(path: Path, evaluated, per_repeat=None) -> None:
-    """``findings.csv``; with repeats, ``per_repeat`` is the status on each repeat alone (``;``-separated, in
-    the order of the seeds) and ``repeat_seeds`` those seeds."""
+def _history_text(j) -> str:
+    """The earlier criteria of a judged finding with the status under each (``; ``-separated)."""
+    out = []
+    for h, st, computed in j.previous:
+        out.append(f"changed {h.changed}; previous criterion: {h.previous}; reason: {h.reason}; under the previous "
+                   f"criterion: {st}" + ("" if computed else " (as recorded then)"))
+    return " || ".join(out)
+
+
+def _write_findings_csv(path: Path, judgements, seeds=None) -> None:
+    """``findings.csv``. ``status`` is the counted status (:func:`~.findings.robust_status` over the repeats,
+    else the status as it is), ``label`` how far it can be trusted (robust, single-seed, indicative),
+    ``counted`` whether the headline counts it, ``status_mean`` the status on the mean over the repeats; with
+    repeats, ``per_repeat`` is the status on each repeat alone (``;``-separated, in the order of the seeds) and
+    ``repeat_seeds`` those seeds; ``source`` and ``statement`` where the thesis states the finding and our
+    paraphrase; ``history`` the earlier criteria with the status under each."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["id", "item", "claim", "criterion", "status", "evidence", "per_repeat", "repeat_seeds"])
-    seeds = ";".join(str(s) for s in per_repeat["seeds"]) if per_repeat else ""
-    for f, o in evaluated:
-        rep = ";".join(per_repeat["status"].get(f.id, [])) if per_repeat else ""
-        w.writerow([f.id, f.item, f.claim, f.criterion, o.status, o.evidence, rep, seeds])
+    w.writerow(["id", "item", "claim", "criterion", "status", "evidence", "per_repeat", "repeat_seeds", "label",
+                "counted", "status_mean", "source", "statement", "history"])
+    sd = ";".join(str(s) for s in seeds) if seeds else ""
+    for j in judgements:
+        f, o = j.finding, j.outcome
+        rep = ";".join(j.per_repeat) if j.per_repeat else ""
+        w.writerow([f.id, f.item, f.claim, f.criterion, j.status, o.evidence, rep, sd if rep else "", j.label,
+                    "yes" if j.counted else "no", o.status, f.source, f.statement, _history_text(j)])
     path.write_text(buf.getvalue(), encoding="utf-8")
+
+
+_LABEL_TEXT = {
+    ROBUST: "robust rule: the worst status over the {n} repeats, reproduced only where every repeat reproduces it",
+    "single-seed": "single-seed: one capture per configuration; --repeats 3 gives the robust statuses",
+    INDICATIVE: "indicative: a quick study (reduced configurations, 5-frame pedal scan); the full study decides",
+}
+
+
+def _headline_html(head: dict, n_rep: int) -> str:
+    c = head["counts"]
+    txt = (f"{c[REPRODUCED]} reproduced, {c[PARTLY]} partly, {c[NOT_REPRODUCED]} not"
+           + (f", {c[NOT_AVAILABLE]} not available" if c[NOT_AVAILABLE] else "")
+           + f" ({_LABEL_TEXT[head['label']].format(n=n_rep)})")
+    if head["not_counted"]:
+        txt += f"; not counted (indicative whatever the study): {', '.join(head['not_counted'])}"
+    return _e(txt)
+
+
+def _roles_html(res: Results) -> str:
+    roles = [r.get("role") or "" for r in res.rows]
+    n_fit, n_pred = roles.count("fitted"), roles.count("predicted")
+    if not n_fit and not n_pred:
+        return "not recorded (results.csv written before the role column)"
+    return _e(f"{n_pred} rows predicted, {n_fit} fitted (column role of results.csv): "
+              + ("no model constant is fitted to a number of the thesis, so every finding is judged on predicted "
+                 "numbers" if not n_fit else "findings judged on fitted rows are agreement by construction")
+              + " (simsensors.studies.thesis.roles)")
+
+
+def _finding_row(j, rep_cell: str) -> str:
+    f, o = j.finding, j.outcome
+    hist = "".join(
+        f"<br><i>changed {_e(h.changed)}</i>: previous criterion: {_e(h.previous)}; reason: {_e(h.reason)}; "
+        f"<b>under the previous criterion: {_e(st)}</b>" + ("" if computed else " (as recorded then)")
+        for h, st, computed in j.previous)
+    status = (f"<b>{_e(j.status)}</b><br><span class='small'>{_e(j.label)}"
+              + ("" if j.counted else ", not counted") + "</span>"
+              + (f"<br><span class='small'>on the mean of the repeats: {_e(o.status)}</span>"
+                 if j.per_repeat and o.status != j.status else ""))
+    return (f"<tr class='{_STATUS_CLASS[j.status]}'><td>{_e(f.id)}</td><td>{_e(f.claim)}<br><span class='small'>"
+            f"thesis {_e(f.source)}: {_e(f.statement)}</span></td>"
+            f"<td class='small'>{_e(f.criterion)}{hist}</td><td>{status}</td>{rep_cell}"
+            f"<td class='small'>{_e(o.evidence)}</td></tr>")
 
 
 def _guidance_html(g: dict) -> str:
@@ -642,11 +704,13 @@ def write_report(out, rows, status=(), run_info=None) -> Path:
     _FIRST_SEED["seed"] = min(seeds) if seeds else None
     style = _Style(res)
     run_info = run_info or {}
-    evaluated = evaluate_findings(res)
-    per_repeat = evaluate_findings_per_repeat(res)
+    judged = judge_findings(res, quick=bool(run_info.get("config", {}).get("quick")))
+    seeds = sorted({int(r["seed"]) for r in res.rows if finite(r.get("seed"))})
+    per_repeat = {"seeds": seeds} if any(j.per_repeat for j in judged) else None
+    head = headline(judged)
     guidance = decision_guidance(res)
     guidance_thesis = decision_guidance(res, sensors=THESIS_SENSORS)
-    _write_findings_csv(out / "findings.csv", evaluated, per_repeat)
+    _write_findings_csv(out / "findings.csv", judged, seeds)
     (out / "guidance.json").write_text(json.dumps({"all_sensors": guidance, "thesis_sensors": guidance_thesis},
                                                   indent=2, default=str), encoding="utf-8")
 
@@ -668,25 +732,20 @@ def write_report(out, rows, status=(), run_info=None) -> Path:
         return "".join(f"<figure><img src='figures/{_e(n)}' alt='{_e(n)}'><figcaption>{_e(c)}</figcaption></figure>"
                        for n, c in figures.get(exp, []))
 
-    counts = {}
-    for f, o in evaluated:
-        counts[o.status] = counts.get(o.status, 0) + 1
-    def rep_cell(f):
+    def rep_cell(j):
         if not per_repeat:
             return ""
-        return f"<td class='small'>{_e(repeat_summary(per_repeat['status'].get(f.id, [])))}</td>"
-    frows = "".join(
-        f"<tr class='{_STATUS_CLASS[o.status]}'><td>{_e(f.id)}</td><td>{_e(f.claim)}</td>"
-        f"<td class='small'>{_e(f.criterion)}</td><td><b>{_e(o.status)}</b></td>{rep_cell(f)}"
-        f"<td class='small'>{_e(o.evidence)}</td></tr>"
-        for f, o in evaluated)
+        return f"<td class='small'>{_e(repeat_summary(j.per_repeat or []))}</td>"
+    frows = "".join(_finding_row(j, rep_cell(j)) for j in judged)
     n_rep = len(per_repeat["seeds"]) if per_repeat else 1
     rep_head = "<th>on each repeat alone</th>" if per_repeat else ""
     rep_note = (f" The study captured every configuration {n_rep} times (seeds "
-                f"{', '.join(str(s) for s in per_repeat['seeds'])}): status and evidence use the mean over the "
-                "repeats (counts of shots count every repeat); the next column gives the status each repeat "
-                "alone would have, as the thesis captured each configuration once. Figures of point clouds (side "
-                "views, pocket profiles, pedal histograms and scans) show the first capture of each configuration."
+                f"{', '.join(str(s) for s in per_repeat['seeds'])}): the evidence uses the mean over the "
+                "repeats (counts of shots count every repeat), the status is the robust one (the worst status "
+                "over the repeats alone: reproduced only where every repeat reproduces it), the status on the "
+                "mean is given under it, and the next column gives the status each repeat alone would have, as "
+                "the thesis captured each configuration once. Figures of point clouds (side views, pocket "
+                "profiles, pedal histograms and scans) show the first capture of each configuration."
                 if per_repeat else "")
     sensors_run = res.unique("sensor")
     skipped = [s for s in status if s.get("status") in ("skipped", "error")]
@@ -750,10 +809,13 @@ seed {_e(cfg.get('seed', 0))}; {n_rep} capture(s) per configuration</td></tr>
 {_e(run_info.get('n_errors', 0))} failed, {len([s for s in status if s.get('status') == 'skipped'])} skipped)</td></tr>
 <tr><th>run time</th><td>{_num(run_info.get('elapsed_s'), 0)} s with {_e(run_info.get('jobs', 1))} job(s) \
 on {_e(run_info.get('cpu_count', '?'))} cores</td></tr>
-<tr><th>findings</th><td>{', '.join(f"{_e(k)}: {v}" for k, v in counts.items())}</td></tr></table>
+<tr><th>findings</th><td>{_headline_html(head, n_rep)}</td></tr>
+<tr><th>fitted or predicted</th><td>{_roles_html(res)}</td></tr></table>
 <h2 id='findings'>Findings: the thesis' results against the simulation</h2>
-<p class='small'>Each row restates one behaviour the thesis reports, the criterion used to decide it, and the simulated
-numbers. "not available": the sensor or experiment did not run. Distance criteria use E_d_vs_truth (the sensor's own
+<p class='small'>Each row restates one behaviour the thesis reports, where the thesis states it (section, figure) with
+our paraphrase of the statement, the criterion used to decide it with every earlier criterion (changed after
+simulated results had been seen) and the status under it, and the simulated numbers. "not available": the
+sensor or experiment did not run. Distance criteria use E_d_vs_truth (the sensor's own
 bias); E_d as the thesis defines it also carries the perspective weighting of a tilted plane, which the ideal sensor
 shows too.{rep_note}</p>
 <table><tr><th>id</th><th>thesis behaviour</th><th>criterion</th><th>status</th>{rep_head}\

@@ -44,7 +44,8 @@ METAL_SETS = ("iron", "iron_aluminium")
 WOOD_SETS = ("wood",)
 
 
-# Criteria (our reading of the qualitative statements; fixed before looking at results)
+# Criteria: our reading of the thesis' qualitative statements. Several were changed after simulated results had
+# been seen; each such change is recorded with its finding (``Finding.history``, :mod:`.findings`)
 LARGE_SPACING_MM = 2.0        # a "large" sphere spacing error
 
 
@@ -85,6 +86,12 @@ PUBLISHED_PEDAL_E_M_MM = 2.0  # D415 pedal E_m in the thesis
 
 
 PUBLISHED_PEDAL_POINTS = 5000
+
+
+PUBLISHED_PEDAL_FRAMES = 100  # the thesis' free-form scan: 100 consecutive frames (its section 4.7)
+
+
+SHORT_RANGE_MM = 1000.0       # "short range" of section 5.3.1: below the distance at which the ToF starts to deviate
 
 
 POCKET_DEPTH_BAND = (0.5, 1.5)  # a pocket is separated when its measured depth is within these shares of the true
@@ -228,6 +235,9 @@ class Outcome:
     status: str
     evidence: str
     numbers: dict
+    #: False where the results cannot decide the finding as the thesis states it and the status is indicative only
+    #: (8a on a pedal scan shorter than the thesis'); the headline counts leave it out
+    counted: bool = True
 
     @classmethod
     def na(cls, why: str) -> "Outcome":
@@ -235,16 +245,37 @@ class Outcome:
 
 
 @dataclass(frozen=True)
+class CriterionChange:
+    """One earlier criterion of a finding, replaced after simulated results had been seen.
+
+    ``changed``: when and where (date, commit); ``previous``: the earlier criterion's text; ``reason``: why, from
+    the thesis' text (section); ``check``: the earlier check function, kept so that the report can give the
+    status under the earlier criterion, or None where the change was in the measurement and the results no
+    longer hold what the earlier criterion read; then ``recorded`` gives the status recorded at the time."""
+
+    changed: str
+    previous: str
+    reason: str
+    check: Callable[[Results], Outcome] | None = None
+    recorded: str = ""
+
+
+@dataclass(frozen=True)
 class Finding:
     """One behaviour the thesis reports (its chapter 5): ``item`` (1-9, the group of
     :mod:`simsensors.studies.thesis.findings`), ``id``, the ``claim`` (paraphrased), the ``criterion`` used,
-    and ``check(results) -> Outcome``."""
+    and ``check(results) -> Outcome``; ``source``: where the thesis states it (section, figure or table; the
+    thesis text used carries no page numbers), ``statement``: our paraphrase of what it states there, and
+    ``history``: the earlier criteria (:class:`CriterionChange`), oldest first."""
 
     id: str
     item: int
     claim: str
     criterion: str
     check: Callable[[Results], Outcome]
+    source: str = ""
+    statement: str = ""
+    history: tuple = ()
 
 
 def _fmt(v, unit: str = "mm", nd: int = 2) -> str:

@@ -44,6 +44,7 @@ from .plan import (
     read_results,
 )
 from .report import write_report
+from .roles import with_roles
 
 # --------------------------------------------------------------------------- one unit
 
@@ -370,7 +371,7 @@ def _run_thesis_study(out: Path, config: StudyConfig, sensors, jobs: int, scenes
         rows.extend(part.get("rows", []))
     for s in skipped:
         status.append({"key": "", **s, "status": "skipped", "elapsed_s": 0.0})
-    write_csv(out / "results.csv", rows, RESULT_COLUMNS)
+    write_csv(out / "results.csv", with_roles(rows), RESULT_COLUMNS)
     write_csv(out / "status.csv", status, ("key", "experiment", "sensor", "preset", "scene", "status", "reason",
                                             "elapsed_s", "cpu_s"))
     elapsed = time.perf_counter() - t_start
