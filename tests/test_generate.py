@@ -148,6 +148,44 @@ def test_resume_completes_an_interrupted_run_to_the_same_bits(smoke_x1, tmp_path
     assert _index(out) == _index(smoke_x1)
 
 
+def test_resume_after_kill_9_of_the_driver_equals_an_uninterrupted_run(smoke_x1, tmp_path):
+    """The driver (`simsensors generate`, a local pool of 2) killed with SIGKILL once a unit is done: its workers
+    die with it, the lock goes with the process, and a re-run finishes the job to the same bits."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "simsensors.cli", "generate", "smoke", "--out", str(out), "--workers", "2"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            idx = (out / "index.json")
+            try:
+                units = json.loads(idx.read_text())["units"]
+            except (OSError, ValueError, KeyError):
+                units = []
+            if any(u.get("status") == "done" for u in units):
+                break
+            time.sleep(0.05)
+        killed = proc.poll() is None
+        if killed:
+            proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert killed, "the job finished before it could be killed"
+    done = sum(u.get("status") == "done" for u in json.loads((out / "index.json").read_text())["units"])
+    assert done < len(json.loads((smoke_x1 / "index.json").read_text())["units"])
+    time.sleep(0.5)                                    # the pool's workers notice their driver is gone
+    res = ss.generate("smoke", out, workers=2, progress=False)
+    assert res["failed"] == 0 and res["done"] == res["units"] and res["skipped"] >= 1
+    assert _bits(out) == _bits(smoke_x1)
+    assert _index(out) == _index(smoke_x1)
+
+
 def test_a_failed_unit_is_recorded_the_rest_goes_on_and_the_exit_code_counts_it(smoke_x1, tmp_path, capsys):
     out = tmp_path / "failing"
     shutil.copytree(smoke_x1, out)

@@ -227,15 +227,15 @@ def test_rgb_image_is_denoised_like_the_cameras_colour_images(demo_scene):
     ref = ss.make_sensor("ideal", width=160, height=120, rgb=True, rgb_spp=256, rgb_denoise=False) \
         .capture(demo_scene, seed=1).images["rgb"].astype(float)
     m = ref.mean(axis=-1) > 0.02
-    err = {}
+    err, rgb = {}, {}
     for dn in (False, True):
-        img = ss.make_sensor("ideal", width=160, height=120, rgb=True, rgb_spp=4, rgb_denoise=dn) \
-            .capture(demo_scene, seed=2).images["rgb"].astype(float)
+        rgb[dn] = ss.make_sensor("ideal", width=160, height=120, rgb=True, rgb_spp=4, rgb_denoise=dn) \
+            .capture(demo_scene, seed=2).images["rgb"]
+        img = rgb[dn].astype(float)
         err[dn] = np.abs(img - ref)[m].mean() / ref[m].mean()
         assert img[m].mean() == pytest.approx(ref[m].mean(), rel=0.02)
     assert err[True] < 0.4 * err[False], err
-    # the default is the denoised image
+    # the default is the denoised image (the rgb_denoise=True capture of the loop, not captured again)
     np.testing.assert_array_equal(
         ss.make_sensor("ideal", width=160, height=120, rgb=True, rgb_spp=4).capture(demo_scene, seed=2).images["rgb"],
-        ss.make_sensor("ideal", width=160, height=120, rgb=True, rgb_spp=4, rgb_denoise=True)
-        .capture(demo_scene, seed=2).images["rgb"])
+        rgb[True])

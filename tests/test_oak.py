@@ -41,8 +41,14 @@ def test_registry_and_geometry():
     assert ss.make_sensor("oak_d_lite", preset="high_accuracy").params.confidence_threshold_255 == 200
 
 
-def test_textured_plane_matches(textured):
-    f = ss.make_sensor("oak_d_lite", **SMALL).capture(_plane(1.0, textured), seed=0)
+@pytest.fixture(scope="module")
+def textured_plane_frame(textured):
+    """The textured plane at 1 m (SMALL, seed 0), captured once for the tests that read it (none changes it)."""
+    return ss.make_sensor("oak_d_lite", **SMALL).capture(_plane(1.0, textured), seed=0)
+
+
+def test_textured_plane_matches(textured_plane_frame):
+    f = textured_plane_frame
     err = (f.depth_m - f.truth.depth_m)[_roi(f)]
     assert np.isfinite(err).mean() > 0.9
     assert abs(np.nanmedian(err)) < 0.03
@@ -77,7 +83,9 @@ def test_deterministic_on_a_scene_of_many_shapes():
     """The study board (board, support, floor, room walls): the denoiser groups pixels by Mitsuba's shape
     index, which varies between scene builds when shapes are loaded in parallel (the renderer loads them in
     order)."""
-    s = ss.make_sensor("oak_d_lite")
+    # exact equality of three captures of every shape in the same field of view: independent of the image
+    # size, so SMALL (a quarter of the default 640 x 480 pixels)
+    s = ss.make_sensor("oak_d_lite", **SMALL)
     sc = ss.load_scene("thesis_board_wood_1000mm_0deg")
     imgs = [s.capture(sc, seed=0) for _ in range(3)]
     for f in imgs[1:]:
@@ -291,7 +299,7 @@ def test_edge_band_carries_far_mismatches_unless_invalidated(textured):
             ss.make_sensor("oak_d_lite", invalidate_edge_px=bad, **SMALL)
 
 
-def test_align_to_rgb_gives_depth_and_colour_on_the_colour_grid(textured):
+def test_align_to_rgb_gives_depth_and_colour_on_the_colour_grid(textured, textured_plane_frame):
     """``align_to_rgb``: the depth registered onto the colour camera, its colour image on the same grid
     (what the thesis segmented its ROIs in), truth from the colour camera's view."""
     kw = dict(SMALL, align_to_rgb=True, rgb_width=200, rgb_height=150, rgb_spp=2)
@@ -308,4 +316,4 @@ def test_align_to_rgb_gives_depth_and_colour_on_the_colour_grid(textured):
     assert rgb[board].mean() < 0.8 * sky.mean()
     err = (f.depth_m - f.truth.depth_m)[board]
     assert np.isfinite(err).mean() > 0.8 and np.nanmedian(np.abs(err)) < 0.03   # registered, not shifted
-    assert "rgb" not in ss.make_sensor("oak_d_lite", **SMALL).capture(_plane(1.0, textured), seed=0).images
+    assert "rgb" not in textured_plane_frame.images          # align_to_rgb off: no colour image

@@ -92,7 +92,9 @@ def test_depth_noise_grows_with_square_of_distance():
 
 
 def test_deterministic_for_seed():
-    s = ss.make_sensor("d415", **SMALL)
+    # bit-for-bit equality for a seed (and a difference for another): independent of the image size, so a
+    # quarter of SMALL's pixels
+    s = ss.make_sensor("d415", width=320, height=180, num_disparities=32, block_size=7)
     sc = _plane(1.2)
     a = s.capture(sc, seed=3)
     b = s.capture(sc, seed=3)

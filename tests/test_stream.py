@@ -10,6 +10,12 @@ def _d415(**kw):
     return ss.make_sensor("d415", width=640, height=360, num_disparities=64, **kw)
 
 
+def _d415_small(**kw):
+    """A quarter of ``_d415``'s pixels (the size test_dataset_cli's stream uses), for the tests whose property is
+    exact (frames equal bit for bit, state objects kept or redrawn) and so does not depend on the image size."""
+    return ss.make_sensor("d415", width=320, height=180, num_disparities=32, **kw)
+
+
 def _err(frame):
     m = frame.truth.instance_id == 1
     H, W = m.shape
@@ -32,7 +38,8 @@ def test_stream_without_state_equals_independent_captures(board):
         T = board.T_world_cam.copy()
         T[0, 3] += 0.007 * k
         poses.append(T)
-    for sensor in (ss.make_sensor("ideal", width=160, height=120), _d415(temporal_filter=False)):
+    # bit-for-bit equality of the two code paths: independent of the image size, so the small D415
+    for sensor in (ss.make_sensor("ideal", width=160, height=120), _d415_small(temporal_filter=False)):
         streamed = list(sensor.capture_stream(board, poses, seed=5))
         for i, f in enumerate(streamed):
             single = sensor.capture(board, seed=5 + i, pose=poses[i])
@@ -49,8 +56,9 @@ def test_d415_temporal_filter_runs_across_a_stream(board):
     T = board.T_world_cam
     sensor = _d415()
     frames = list(sensor.capture_stream(board, [T] * 4, seed=0))
-    np.testing.assert_array_equal(frames[0].depth_m, sensor.capture(board, seed=0).depth_m)
-    single = [np.std(_err(sensor.capture(board, seed=s))) for s in range(4)]
+    singles = [sensor.capture(board, seed=s) for s in range(4)]        # seed 0 also the first-frame check
+    np.testing.assert_array_equal(frames[0].depth_m, singles[0].depth_m)
+    single = [np.std(_err(f)) for f in singles]
     streamed = np.std(_err(frames[-1]))
     assert streamed < 0.8 * np.mean(single), (streamed, single)
     # deterministic: the same stream again
@@ -76,7 +84,7 @@ def test_temporal_filter_does_not_blend_a_jump_beyond_delta(board):
 def test_static_stream_keeps_its_speckle_and_a_moving_one_redraws_it(board):
     """The laser speckle belongs to the geometry: the same pose in a stream keeps it (so the temporal filter
     cannot average it away), a new pose draws a new one."""
-    sensor = _d415()
+    sensor = _d415_small()                  # the identity of the state's speckle: independent of the image size
     T = board.T_world_cam
     stream = {}
     sensor.capture(board, seed=0, pose=T, stream=stream)

@@ -266,7 +266,7 @@ def test_pepper_ripple_grows_with_distance_and_xtion_has_none(pepper_frames):
         assert lo < 1e3 * fit_plane_lsq(pts).rmse_m < hi
 
 
-def test_pepper_no_cover_preset_is_flat():
+def test_pepper_no_cover_preset_is_flat(pepper_frames):
     f = ss.make_sensor("pepper_xtion", preset="no_cover").capture(board_scene(3.0), seed=0)
-    f_cov = ss.make_sensor("pepper_xtion").capture(board_scene(3.0), seed=0)
+    f_cov = pepper_frames[3.0][0]                    # the default Pepper on board_scene(3.0), seed 0: the same view
     assert _ripple_rms_mm(f) < 0.25 * _ripple_rms_mm(f_cov)

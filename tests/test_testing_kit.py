@@ -84,8 +84,11 @@ def test_cache_keys_differ_when_any_input_differs(scene, tmp_path, monkeypatch):
     monkeypatch.setattr(cache_mod, "package_version", lambda: "9.9.9")
     variants["package version"] = frame_key(scene, ideal, 0, None)
     monkeypatch.undo()
-    real = cache_mod._materials()
-    monkeypatch.setattr(cache_mod, "_materials", lambda: {**real, "kit_extra": {"name": "kit_extra"}})
+    real = cache_mod._materials(scene)
+    used = sorted(real)[0]
+    # a used material's appearance (or its id) differs
+    monkeypatch.setattr(cache_mod, "_materials",
+                        lambda sc: {**real, used: {**real[used], "material_index": real[used]["material_index"] + 1}})
     variants["material registry"] = frame_key(scene, ideal, 0, None)
     monkeypatch.undo()
     monkeypatch.setenv("SIMSENSORS_VARIANT", "scalar_rgb")
@@ -427,7 +430,7 @@ def test_the_docs_worked_example_is_the_test_file_ci_runs():
     assert len(example.splitlines()) <= 20
 
 
-def test_assert_depth_close_defaults_to_the_sensor_s_error_band():
+def test_assert_depth_close_defaults_to_the_sensor_s_error_band(ss_capture):
     """Exact for the ideal sensor; for the D415 |bias| + 4 sigma of its band at the region's depth, and the
     message names where the tolerance came from."""
     import numpy as np
@@ -436,7 +439,7 @@ def test_assert_depth_close_defaults_to_the_sensor_s_error_band():
     scene = ss.load_scene("board_demo")
     ideal = ss.make_sensor("ideal", width=64, height=48).capture(scene)
     assert assert_depth_close(ideal)["tolerance"]["atol_m"] == 1e-6
-    f = ss.make_sensor("d415").capture(scene)
+    f = ss_capture(scene, "d415")                       # the full-size D415 frame, from the render cache on reruns
     board = f.surface_mask(1005, erode_px=3)            # board_demo's board front face, 1.0 m away
     res = assert_depth_close(f, region=board)
     assert 0 < res["outlier_share"] <= 0.01             # heavier tails than a Gaussian: a few beyond 4 sigma
@@ -446,3 +449,19 @@ def test_assert_depth_close_defaults_to_the_sensor_s_error_band():
     f.depth_m[board] += 0.05                            # 5 cm off: far outside the band
     with pytest.raises(AssertionError, match="error band"):
         assert_depth_close(f, region=board)
+
+
+def test_a_material_the_scene_does_not_use_leaves_its_key_alone():
+    """Registering a material elsewhere (a test, a user's module) changes a key only if it moves the ids of the
+    materials the scene uses."""
+    from simsensors.dataset.cache import frame_key
+    from simsensors.scene import materials as M
+    scene = ss.load_scene("board_demo")
+    ideal = ss.make_sensor("ideal", width=32, height=24)
+    before = frame_key(scene, ideal)
+    name = "zz_kit_unused_material"                    # sorts after every built-in: no id moves
+    M.register_material(dataclasses.replace(M.get_material("matte_white"), name=name))
+    try:
+        assert frame_key(scene, ideal) == before
+    finally:
+        M._REGISTRY.pop(name, None)

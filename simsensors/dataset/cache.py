@@ -15,8 +15,8 @@ Layout::
 The key is the SHA-256 of a canonical JSON (sorted keys, exact float reprs) of everything that determines a
 frame (:func:`key_inputs`): the package version and code fingerprint (:mod:`simsensors.provenance`), the shipped
 artefact data, the versions of the libraries that render and process, the resolved scene
-(``Scene.to_dict()``) with the SHA-256 of every mesh file it names, the material registry (materials and their
-ids), the sensor's ``describe()`` (name, preset, every parameter) and the source of a sensor class from outside
+(``Scene.to_dict()``) with the SHA-256 of every mesh file it names, the materials its primitives use (their
+appearance and ids), the sensor's ``describe()`` (name, preset, every parameter) and the source of a sensor class from outside
 the package, the seed, the pose (the 4 x 4 as floats, or None for the scene camera) and, for a frame of a
 stream whose device keeps state, its position and the seeds and poses of the frames before it.
 
@@ -55,7 +55,7 @@ from .._files import atomic_write_text, json_default, read_json_object, visible_
 from ..frame import Frame
 from ..provenance import code_fingerprint, package_version
 from ..resources import data_dir
-from ..scene.materials import get_material, list_materials
+from ..scene.materials import get_material, material_index
 from ..sensors.base import check_seed
 from .io import DatasetError, _read_frame, write_frame
 
@@ -209,10 +209,13 @@ def _class_sources(sensor) -> dict:
     return out
 
 
-def _materials() -> dict:
-    """The material registry: every material's appearance and its id (``truth.material_id`` depends on the
-    registry's names)."""
-    return {name: dataclasses.asdict(get_material(name)) for name in list_materials()}
+def _materials(scene) -> dict:
+    """The appearance and the id (``truth.material_id``, the name's place in the registry) of every material
+    the scene's render primitives use: a material registered elsewhere that the scene does not use changes
+    the key only if it moves these ids."""
+    used = sorted({p.material for o in scene.objects for p in o.primitives()})
+    return {name: {**dataclasses.asdict(get_material(name)), "material_index": material_index(name)}
+            for name in used}
 
 
 def _pose(pose):
@@ -234,7 +237,7 @@ def key_inputs(scene, sensor, seed: int = 0, pose=None, stream=None) -> dict:
     return {"cache_format": FORMAT, "package_version": package_version(), "code_fingerprint": code_fingerprint(),
             "data_fingerprint": _data_fingerprint(), "environment": _environment(),
             "render_variant": os.environ.get("SIMSENSORS_VARIANT"),
-            "scene": scene_dict, "scene_files": files, "materials": _materials(),
+            "scene": scene_dict, "scene_files": files, "materials": _materials(scene),
             "sensor": sensor.describe(), "sensor_class": f"{type(sensor).__module__}:{type(sensor).__qualname__}",
             "sensor_sources": _class_sources(sensor), "seed": int(check_seed(seed)), "pose": _pose(pose),
             "stream": stream}

@@ -46,6 +46,25 @@ def _one_line(e: BaseException) -> str:
     return f"{type(e).__name__}: {text}" if text else type(e).__name__
 
 
+#: the scenes this worker process has built, by scene file and content: the units of one scene (one per sensor)
+#: that land in the same worker share the Scene object, and with it the renderer's per-scene caches (its truth
+#: geometry); scenes are immutable
+_WARM_SCENES: dict = {}
+_WARM_MAX = 4
+
+
+def _warm_scene(item: dict):
+    text = Path(item["scene_file"]).read_text(encoding="utf-8")
+    key = (item["scene_file"], text)
+    scene = _WARM_SCENES.get(key)
+    if scene is None:
+        scene = scene_from_dict(json.loads(text), source=item.get("scene_source") or item["scene_file"])
+        if len(_WARM_SCENES) >= _WARM_MAX:
+            _WARM_SCENES.pop(next(iter(_WARM_SCENES)))
+        _WARM_SCENES[key] = scene
+    return scene
+
+
 def run_unit(item: dict) -> dict:
     """Write one unit's dataset (in whichever process the executor runs it); returns its outcome."""
     t0 = time.perf_counter()
@@ -54,8 +73,7 @@ def run_unit(item: dict) -> dict:
         Path(marker).write_text(str(os.getpid()))
         os._exit(3)                   # the test hook: a worker dying mid-job
     try:
-        data = json.loads(Path(item["scene_file"]).read_text(encoding="utf-8"))
-        scene = scene_from_dict(data, source=item.get("scene_source") or item["scene_file"])
+        scene = _warm_scene(item)
         sensor = make_sensor(item["sensor"], preset=item["preset"], **item["params"])
         write_dataset(scene, sensor, item["out"], frames=item["frames"], seed=item["seed"], stream=item["stream"],
                       poses=item["poses"])
