@@ -14,11 +14,11 @@ Layout::
 
 The key is the SHA-256 of a canonical JSON (sorted keys, exact float reprs) of everything that determines a
 frame (:func:`key_inputs`): the package version and code fingerprint (:mod:`simsensors.provenance`), the shipped
-artefact data, the versions of the libraries that render and process, the resolved scene
-(``Scene.to_dict()``) with the SHA-256 of every mesh file it names, the materials its primitives use (their
-appearance and ids), the sensor's ``describe()`` (name, preset, every parameter) and the source of a sensor class from outside
-the package, the seed, the pose (the 4 x 4 as floats, or None for the scene camera) and, for a frame of a
-stream whose device keeps state, its position and the seeds and poses of the frames before it.
+artefact data, the versions of the libraries that render and process, the resolved scene (``Scene.to_dict()``)
+with the SHA-256 of every mesh file it names, the materials its primitives use (their appearance and ids), the
+sensor's ``describe()`` (name, preset, every parameter) and the source of a sensor class from outside the
+package, the seed, the pose (the 4 x 4 as floats, or None for the scene camera) and, for a frame of a stream
+whose device keeps state, its position and the seeds and poses of the frames before it.
 
 An entry is written into a temporary directory inside the cache and renamed into place, so a reader never sees
 half an entry; of concurrent writers of one key (pytest-xdist workers) the first rename wins and the others
