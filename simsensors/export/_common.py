@@ -19,7 +19,8 @@ from ..dataset import DatasetError, open_dataset
 from ..dataset.io import DEPTH_SCALE_M, depth_to_png16
 
 __all__ = ["ExportError", "ExportExtraMissing", "ROS_EXTRA_MESSAGE", "open_source", "export_output", "frame_times",
-           "quaternion_xyzw", "depth_png16", "rgb_png8", "has_colour", "png_bytes", "MAX_FPS", "MAX_TIME_S"]
+           "quaternion_xyzw", "depth_png16", "rgb_png8", "has_colour", "iter_frames", "png_bytes", "MAX_FPS",
+           "MAX_TIME_S"]
 
 #: what a missing ``rosbags`` raises
 ROS_EXTRA_MESSAGE = "the rosbag2 export needs the 'ros' extra: pip install 'simsensors[ros]'"
@@ -107,6 +108,25 @@ def depth_png16(frame) -> np.ndarray:
 def has_colour(frame) -> bool:
     """Whether the frame carries a colour image (``images["rgb"]``, linear float on the depth image's grid)."""
     return frame.images.get("rgb") is not None
+
+
+def iter_frames(ds, path, n: int):
+    """``(i, frame, colour)`` for the first ``n`` frames of dataset ``ds`` (at ``path``): ``colour`` is whether
+    the dataset's frames carry colour, decided by frame 0; a frame that differs from frame 0, or one missing or
+    damaged, raises :class:`ExportError` naming it."""
+    colour = None
+    for i in range(n):
+        try:
+            frame = ds[i]
+        except DatasetError as e:            # a missing or damaged frame
+            raise ExportError(str(e)) from None
+        c = has_colour(frame)
+        if colour is None:
+            colour = c
+        elif c != colour:
+            raise ExportError(f"dataset {path}: frame {i} {'has' if c else 'lacks'} a colour image, frame 0 "
+                              f"{'lacks' if c else 'has'} one")
+        yield i, frame, colour
 
 
 def rgb_png8(frame) -> np.ndarray:

@@ -44,9 +44,8 @@ import math
 import numpy as np
 
 from .._optional import trimesh
-from ..dataset import DatasetError
 from ..geometry import invert_transform
-from ._common import ExportError, depth_png16, export_output, has_colour, open_source, png_bytes, rgb_png8
+from ._common import ExportError, depth_png16, export_output, iter_frames, open_source, png_bytes, rgb_png8
 from ._raster import silhouette
 
 __all__ = ["export_bop", "BOP_DEPTH_SCALE", "bop_models_info"]
@@ -164,22 +163,12 @@ def export_bop(path, out, *, split: str = "test", scene_id: int = 0, progress=No
         for sub in ("depth", "mask", "mask_visib"):
             (sdir / sub).mkdir(parents=True)
         cams, gts, gt_infos = {}, {}, {}
-        for i in range(n):
-            try:
-                frame = ds[i]
-            except DatasetError as e:            # a missing or damaged frame
-                raise ExportError(str(e)) from None
+        for i, frame, colour in iter_frames(ds, path, n):
             if frame.intrinsics.to_dict() != K.to_dict():
                 raise ExportError(f"dataset {path}, frame {i}: intrinsics differ from the dataset's; BOP's scene "
                                   f"files take one camera per image, but the masks here assume one for all")
-            c = has_colour(frame)
-            if colour is None:
-                colour = c
-                if c:
-                    (sdir / "rgb").mkdir()
-            elif c != colour:
-                raise ExportError(f"dataset {path}: frame {i} {'has' if c else 'lacks'} a colour image, frame 0 "
-                                  f"{'lacks' if c else 'has'} one")
+            if i == 0 and colour:
+                (sdir / "rgb").mkdir()
             im = f"{i:06d}"
             depth16 = depth_png16(frame)
             (sdir / "depth" / f"{im}.png").write_bytes(png_bytes(depth16, "the depth image"))

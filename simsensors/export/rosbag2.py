@@ -29,8 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._optional import LazyModule
-from ..dataset import DatasetError
-from ._common import (ROS_EXTRA_MESSAGE, ExportError, ExportExtraMissing, export_output, frame_times, has_colour,
+from ._common import (ROS_EXTRA_MESSAGE, ExportError, ExportExtraMissing, export_output, frame_times, iter_frames,
                       open_source, quaternion_xyzw, rgb_png8)
 
 __all__ = ["export_rosbag2", "DEPTH_ENCODINGS", "TOPICS", "WORLD_FRAME", "CAMERA_FRAME"]
@@ -122,20 +121,10 @@ def export_rosbag2(path, out, *, fps: float = 30.0, t0: float = 0.0, depth_encod
             add("depth", Image.__msgtype__)
             add("depth_info", CameraInfo.__msgtype__)
             add("tf", TFMessage.__msgtype__)
-            for i in range(n):
-                try:
-                    frame = ds[i]
-                except DatasetError as e:
-                    raise ExportError(str(e)) from None
-                c = has_colour(frame)
-                if colour is None:
-                    colour = c
-                    if c:
-                        add("color", Image.__msgtype__)
-                        add("color_info", CameraInfo.__msgtype__)
-                elif c != colour:
-                    raise ExportError(f"dataset {path}: frame {i} {'has' if c else 'lacks'} a colour image, frame 0 "
-                                      f"{'lacks' if c else 'has'} one")
+            for i, frame, colour in iter_frames(ds, path, n):
+                if i == 0 and colour:
+                    add("color", Image.__msgtype__)
+                    add("color_info", CameraInfo.__msgtype__)
                 t = stamps[i]
                 stamp = Time(sec=int(t // 1_000_000_000), nanosec=int(t % 1_000_000_000))
                 header = Header(stamp=stamp, frame_id=camera_frame)

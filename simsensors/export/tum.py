@@ -24,8 +24,7 @@ from __future__ import annotations
 
 import json
 
-from ..dataset import DatasetError
-from ._common import (ExportError, depth_png16, export_output, frame_times, has_colour, open_source, png_bytes,
+from ._common import (ExportError, depth_png16, export_output, frame_times, iter_frames, open_source, png_bytes,
                       quaternion_xyzw, rgb_png8)
 
 __all__ = ["export_tum", "tum_timestamp"]
@@ -56,19 +55,9 @@ def export_tum(path, out, *, fps: float = 30.0, t0: float = 0.0, progress=None) 
     with export_output(out, "the TUM RGB-D export") as stage:
         stage.mkdir()
         (stage / "depth").mkdir()
-        for i in range(n):
-            try:
-                frame = ds[i]
-            except DatasetError as e:
-                raise ExportError(str(e)) from None
-            c = has_colour(frame)
-            if colour is None:
-                colour = c
-                if c:
-                    (stage / "rgb").mkdir()
-            elif c != colour:
-                raise ExportError(f"dataset {path}: frame {i} {'has' if c else 'lacks'} a colour image, frame 0 "
-                                  f"{'lacks' if c else 'has'} one")
+        for i, frame, colour in iter_frames(ds, path, n):
+            if i == 0 and colour:
+                (stage / "rgb").mkdir()
             ts = stamps[i]
             (stage / "depth" / f"{ts}.png").write_bytes(png_bytes(depth_png16(frame), "the depth image"))
             depth_lines.append(f"{ts} depth/{ts}.png")
