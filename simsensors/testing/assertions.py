@@ -16,8 +16,7 @@ import math
 
 import numpy as np
 
-from .. import frame as _frame_module
-from ..frame import Frame, Invalid
+from ..frame import Frame, Invalid, erode_mask
 from ..metrology.fits import fit_plane_lsq, fit_sphere_lsq
 from ..sensors import make_sensor
 from .kit import remember_scene, scene_of
@@ -87,13 +86,6 @@ def find_surface(scene, name=None, surface_id: int | None = None, instance_id: i
                      f"({', '.join(str(s.get('surface_id')) for s in sel)}): pass instance_id= or surface_id=")
 
 
-def _erode(mask: np.ndarray, px: int) -> np.ndarray:
-    erode = getattr(_frame_module, "erode_mask", None)
-    if erode is None:
-        raise ValueError("this simsensors has no simsensors.frame.erode_mask: erode_px needs it")
-    return erode(mask, px)
-
-
 def surface_mask(frame: Frame, surface, erode_px: int = 0, scene=None, instance_id: int | None = None) -> np.ndarray:
     """(H, W) bool: the pixels whose truth shows ``surface`` (a name such as ``"front"``, or a surface id),
     eroded by ``erode_px`` pixels (``simsensors.frame.erode_mask``)."""
@@ -109,7 +101,7 @@ def surface_mask(frame: Frame, surface, erode_px: int = 0, scene=None, instance_
                              "from the ss_capture and ss_stream fixtures know theirs) or a surface id")
         target = int(find_surface(sc, name=surface, instance_id=instance_id)["surface_id"])
     m = np.asarray(sid) == target
-    return _erode(m, erode_px) if erode_px else m
+    return erode_mask(m, erode_px) if erode_px else m
 
 
 def _check_mask(frame: Frame, mask, what: str) -> np.ndarray:
