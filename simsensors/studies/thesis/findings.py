@@ -52,6 +52,7 @@ import dataclasses
 import numpy as np
 
 from .guidance import decision_guidance
+from .sources import SOURCES
 from .results import (D415, DIST_METRIC, PUBLISHED_PEDAL_FRAMES, SHORT_RANGE_MM, CriterionChange,
                       FINE_DISTANCE_SHARE, FLAT_MEDIAN_MM, GOOD_SPHERE_MM, LARGE_SPACING_MM,
                       MEANINGLESS_RADIUS_SHARE, METAL_SETS, NO_TREND_MM, NOISY_FACTOR, NOT_AVAILABLE, NOT_REPRODUCED,
@@ -59,7 +60,8 @@ from .results import (D415, DIST_METRIC, PUBLISHED_PEDAL_FRAMES, SHORT_RANGE_MM,
                       PUBLISHED_TOF_OVER_MM, REFERENCE_SENSOR, REPRODUCED, SAME_ORDER_FACTOR, SPHERE_RADIUS_MM,
                       THESIS_SENSORS, TOF, TREND_SHARE, WOOD_SETS, Finding, Outcome, Results, _finite,
                       _fmt, _missing, _narrow, _on_thesis_configs, _pocket_rows, _resolved, _status, _trend,
-                      _trend_tolerance, _true_depth, _wide, label, THESIS_PRESETS, thesis_results)
+                      _trend_tolerance, _true_depth, _wide, label, THESIS_PRESETS, thesis_results, STATUS_ORDER,
+                      repeat_summary, robust_status)
 
 __all__ = [
     "TOF",
@@ -824,84 +826,6 @@ FINDINGS: tuple = (
 )
 
 
-#: where the thesis states each finding (section, figure; the thesis text used has no page numbers) and our
-#: paraphrase of the statement (not a quotation)
-SOURCES = {
-    "1a": ("section 5.1, figure 5.1 (also figure 4.5)",
-           "On both datasets of shiny metal spheres the ToF bends the spheres into cones, which the large spacing "
-           "error shows."),
-    "1b": ("section 5.1, figure 5.1",
-           "The ToF's radius error appears to shrink as the distance grows, probably because the reflection "
-           "gets weaker."),
-    "1c": ("section 5.1, figure 5.1",
-           "On the matte wooden spheres the ToF's error is much smaller; it captures those spheres fairly well."),
-    "1d": ("section 5.1, figure 5.1",
-           "The D415 gets radius and spacing right on shiny and matte spheres alike, with no systematic change "
-           "over the distances measured (500-800 mm, section 4.4)."),
-    "1e": ("section 5.1, figures 5.1 and 4.5",
-           "The OAK-D-Lite's sphere clouds are so noisy that they do not look like sphere caps, so RANSAC cannot "
-           "fit the spheres accurately."),
-    "2a": ("section 5.2.1, figure 5.2",
-           "With the board parallel to the sensor, the ToF distorts the flat form least of the three cameras."),
-    "2b": ("section 5.2.1, figure 5.2",
-           "Near, the D415 is about as flat as the ToF; with distance it distorts progressively more, with both "
-           "presets."),
-    "2c": ("section 5.2.1, figure 5.2",
-           "Near, the OAK-D-Lite's board is very noisy; far, it places the whole board at one depth, i.e. perfectly "
-           "flat, and the box plot's mean sits above zero only because of a few outliers."),
-    "3a": ("section 5.2.1, figure 5.2",
-           "At higher incidence the D415 and the ToF both distort the board strongly, put down to the angle "
-           "together with the wood's surface; near, the two are again similar."),
-    "3b": ("section 5.2.1, figure 5.2",
-           "At higher incidence the OAK-D-Lite no longer gives a uniform depth and has the largest flat-form "
-           "error."),
-    "4a": ("section 5.2.2, figure 5.3",
-           "The ToF and the D415 are far flatter on the concrete wall than on the wooden board; why is left open "
-           "(surface texture, IR reflectivity)."),
-    "4b": ("section 5.2.2, figure 5.3",
-           "The concrete's many visual key points let the OAK-D-Lite do much better, on a par with the other two "
-           "cameras at low range."),
-    "5a": ("section 5.3.1, figure 5.4",
-           "At 0 deg all three cameras get the board's mean distance about right at short range; the same "
-           "section has the ToF depart from the truth from about 1000 mm on, so short range is below that."),
-    "5b": ("section 5.3.1, figure 5.4",
-           "From about 1000 mm the ToF departs clearly from the truth and reads the board ever farther with "
-           "distance."),
-    "5c": ("section 5.3.1, figure 5.4",
-           "At high incidence the ToF's overestimate is much larger: about 700 mm at 60 deg and 3000 mm."),
-    "5d": ("section 5.3.1, figure 5.4", "The D415 measures the board's mean distance accurately."),
-    "5e": ("section 5.3.1, figures 5.4 and 5.5",
-           "At 0 deg the OAK-D-Lite matches the others; as angle and distance grow it reads the board a little "
-           "short, for a reason the point counts do not explain."),
-    "6a": ("section 5.3.2, figure 5.6",
-           "On the wall the ToF and the D415 get the mean distance reasonably at 0 and 30 deg, with larger errors "
-           "at 60 deg."),
-    "6b": ("section 5.3.2, figure 5.6",
-           "The OAK-D-Lite's wall distance has a large systematic error at every angle, roughly 10-25 % of the "
-           "distance between 2000 and 3000 mm."),
-    "7a": ("section 5.4, figure 5.8",
-           "The OAK-D-Lite could not tell the pocket from the top face: the uniformly black parts offer no key "
-           "points."),
-    "7b": ("section 5.4.1, figure 5.9", "The ToF resolved the narrow pockets with reasonable accuracy."),
-    "7c": ("section 5.4.1, figure 5.9",
-           "The D415 could not scan the narrowest cuts, which its projected pattern is not dense enough for."),
-    "7d": ("section 5.4.1, figure 5.9", "As the pockets get wider, the ToF and the D415 reach similar accuracy."),
-    "7e": ("section 5.4, figure 5.8",
-           "Within the distances used, distance matters much only for the 10 x 10 mm pocket."),
-    "8a": ("section 5.5, figure 5.10; section 4.7 (100 consecutive frames from about 500 mm)",
-           "Only the D415 completed the free-form scan; its High Accuracy and High Density scans hold 4993 and "
-           "5561 points and both have a mean error of 2.0 mm."),
-    "8b": ("section 4.7, figure 4.18",
-           "The ToF distorts the glossy pedal at high incidence so much that rigid ICP could not register the "
-           "clouds."),
-    "8c": ("section 4.7, figure 4.19",
-           "The OAK-D-Lite's depth maps of the pedal were too noisy for any meaningful error to be measured."),
-    "9": ("section 5.6, figures 5.11 and 5.12; chapter 6",
-          "Decision diagrams for picking a camera for distance and for shape measurement; the discussion calls "
-          "active stereo (the D415) a good choice for accurate depth at low to medium range."),
-}
-
-
 #: criteria changed after simulated results had been seen, oldest first (the module docstring)
 HISTORY = {
     "1d": (CriterionChange(
@@ -1011,30 +935,8 @@ def _repeat_subsets(res: Results):
             for sd in seeds]
 
 
-#: statuses from best to worst (the robust rule takes the worst)
-STATUS_ORDER = (REPRODUCED, PARTLY, NOT_REPRODUCED)
-
-
 #: how far a status can be trusted: every repeat of a full study / one capture per configuration / a quick study
 ROBUST, SINGLE_SEED, INDICATIVE = "robust", "single-seed", "indicative"
-
-
-def robust_status(statuses) -> str:
-    """One finding's status over the repeats of a study (its status on each repeat alone, in any order).
-
-    The robust rule: the worst status over the repeats, so ``reproduced`` only where it holds on every repeat,
-    ``partly reproduced`` where every repeat shows at least part of it, ``not reproduced`` where any repeat
-    shows none of it. Repeats on which the finding is ``not available`` do not count, but a status cannot be
-    ``reproduced`` unless it was judged on every repeat (it is then at most ``partly reproduced``); ``not
-    available`` on every repeat (or no statuses) stays ``not available``. One status is returned as it is."""
-    st = list(statuses)
-    judged = [x for x in st if x in STATUS_ORDER]
-    if not judged:
-        return NOT_AVAILABLE
-    worst = max(judged, key=STATUS_ORDER.index)
-    if worst == REPRODUCED and len(judged) < len(st):
-        return PARTLY
-    return worst
 
 
 @dataclasses.dataclass(frozen=True)
@@ -1094,10 +996,3 @@ def headline(judgements) -> dict:
     labels = {j.label for j in js if j.counted}
     return {"label": labels.pop() if len(labels) == 1 else (INDICATIVE if INDICATIVE in labels else SINGLE_SEED),
             "counts": counts, "not_counted": [j.finding.id for j in js if not j.counted]}
-
-
-def repeat_summary(statuses) -> str:
-    """``"reproduced 2, partly 1 of 3"``-style text of one finding's statuses over the repeats."""
-    order = (REPRODUCED, PARTLY, NOT_REPRODUCED, NOT_AVAILABLE)
-    counts = [(st, sum(1 for x in statuses if x == st)) for st in order]
-    return ", ".join(f"{st} {n}" for st, n in counts if n) + f" of {len(statuses)}"

@@ -349,3 +349,32 @@ def _narrow(pocket) -> bool:
 def _wide(pocket) -> bool:
     d = _pocket_dims(pocket)
     return bool(d) and min(d) >= 20
+
+
+#: statuses from best to worst (the robust rule takes the worst)
+STATUS_ORDER = (REPRODUCED, PARTLY, NOT_REPRODUCED)
+
+
+def robust_status(statuses) -> str:
+    """One finding's status over the repeats of a study (its status on each repeat alone, in any order).
+
+    The robust rule: the worst status over the repeats, so ``reproduced`` only where it holds on every repeat,
+    ``partly reproduced`` where every repeat shows at least part of it, ``not reproduced`` where any repeat
+    shows none of it. Repeats on which the finding is ``not available`` do not count, but a status cannot be
+    ``reproduced`` unless it was judged on every repeat (it is then at most ``partly reproduced``); ``not
+    available`` on every repeat (or no statuses) stays ``not available``. One status is returned as it is."""
+    st = list(statuses)
+    judged = [x for x in st if x in STATUS_ORDER]
+    if not judged:
+        return NOT_AVAILABLE
+    worst = max(judged, key=STATUS_ORDER.index)
+    if worst == REPRODUCED and len(judged) < len(st):
+        return PARTLY
+    return worst
+
+
+def repeat_summary(statuses) -> str:
+    """``"reproduced 2, partly 1 of 3"``-style text of one finding's statuses over the repeats."""
+    order = (REPRODUCED, PARTLY, NOT_REPRODUCED, NOT_AVAILABLE)
+    counts = [(st, sum(1 for x in statuses if x == st)) for st in order]
+    return ", ".join(f"{st} {n}" for st, n in counts if n) + f" of {len(statuses)}"
