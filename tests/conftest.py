@@ -6,6 +6,7 @@ import pytest
 
 import simsensors as ss
 from simsensors.geometry import pixel_rays_cam
+from simsensors.scene.materials import Appearance, Material, get_material, register_material
 
 DEMO_TOML = """
 name = "truth_test"
@@ -66,3 +67,15 @@ def ideal_frame(demo_scene):
 def world_rays(intrinsics, T_world_cam):
     d = pixel_rays_cam(intrinsics) @ T_world_cam[:3, :3].T
     return d, T_world_cam[:3, 3]
+
+
+def noise_texture_material(name: str = "test_noise_texture") -> str:
+    """A grey diffuse material with a noise texture (registered once), for the passive stereo cameras: its tile
+    is wider than their disparity search range, so it gives no aliased matches."""
+    try:
+        get_material(name)
+    except KeyError:
+        app = Appearance("diffuse", (0.5, 0.5, 0.5), texture="noise", texture_scale_m=1.0, texture_contrast=0.5)
+        register_material(Material(name, visible=app, nir=app, source="test texture"))
+    return name
+

@@ -3,22 +3,14 @@ import numpy as np
 import pytest
 
 import simsensors as ss
-from conftest import flat_board
-from simsensors.scene.materials import Appearance, Material, get_material, register_material
+from conftest import flat_board, noise_texture_material
 
 SMALL = dict(width=320, height=240, num_disparities=48)
 
 
 @pytest.fixture(scope="module")
 def textured():
-    name = "test_oak_noise_texture"
-    try:
-        get_material(name)
-    except KeyError:
-        # a tile wider than the search range: no aliased matches
-        app = Appearance("diffuse", (0.5, 0.5, 0.5), texture="noise", texture_scale_m=1.0, texture_contrast=0.5)
-        register_material(Material(name, visible=app, nir=app, source="test texture"))
-    return name
+    return noise_texture_material('test_oak_noise_texture')
 
 
 _plane = flat_board

@@ -10,8 +10,7 @@ import numpy as np
 import pytest
 
 import simsensors as ss
-from conftest import flat_board
-from simsensors.scene.materials import Appearance, Material, get_material, register_material
+from conftest import flat_board, noise_texture_material
 from simsensors.sensors.structured_light import disparity_to_depth as sl_disparity_to_depth
 
 Z = 1.0
@@ -24,14 +23,7 @@ XTION_CALIB = {"calib_reference_distance_scale": 1.0, "calib_disparity_offset_px
 
 @pytest.fixture(scope="module")
 def textured():
-    name = "test_unit_calibration_texture"
-    try:
-        get_material(name)
-    except KeyError:
-        # a noise texture for the passive OAK-D-Lite (a tile wider than the search range: no aliased matches)
-        app = Appearance("diffuse", (0.5, 0.5, 0.5), texture="noise", texture_scale_m=1.0, texture_contrast=0.5)
-        register_material(Material(name, visible=app, nir=app, source="test texture"))
-    return name
+    return noise_texture_material('test_unit_calibration_texture')
 
 
 def _z(sensor):
