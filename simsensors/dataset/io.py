@@ -76,7 +76,7 @@ from ..scene.models import object_model
 from ..sensors.base import check_seed
 
 __all__ = ["DEPTH_SCALE_M", "FORMAT", "DatasetError", "write_dataset", "open_dataset", "Dataset", "write_frame",
-           "missing_dirs", "trajectory_indices"]
+           "missing_dirs", "trajectory_indices", "dataset_complete"]
 
 FORMAT = "simsensors-dataset/1"
 # TUM RGB-D convention: 5000 units per metre (0.2 mm steps, up to 13.1 m; the Basler ToF's 13.3 m
@@ -223,6 +223,16 @@ def _frame_complete(d: Path) -> bool:
         except OSError:
             return False
     return True
+
+
+def dataset_complete(path, frames: int) -> bool:
+    """Whether ``path`` holds a dataset (format marker) whose manifest claims ``frames`` frames, each complete
+    on disk (every file its ``frame.json`` lists, with the recorded size: the resume's check)."""
+    path = Path(path)
+    m = read_json_object(path / "manifest.json")
+    if not m or m.get("format") != FORMAT or m.get("frames") != frames:
+        return False
+    return all(_frame_complete(path / "frames" / f"{i:06d}") for i in range(frames))
 
 
 def _plain_name(name) -> bool:

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from .._files import (OutputError, atomic_write_text, create_and_lock, interrupts_deferred, missing_dirs,
                       read_json_object, restore_signals, signals_as_interrupt, visible_entries)
-from ..dataset import write_dataset
+from ..dataset import dataset_complete, write_dataset
 from ..provenance import package_version
 from ..scene import scene_from_dict
 from ..sensors import make_sensor
@@ -80,25 +80,6 @@ def run_unit(item: dict) -> dict:
     except Exception as e:  # noqa: BLE001 - any failure of a unit is recorded; the job goes on
         return {"status": "failed", "error": _one_line(e), "elapsed_s": time.perf_counter() - t0}
     return {"status": "done", "error": None, "elapsed_s": time.perf_counter() - t0}
-
-
-def _frame_complete(d: Path) -> bool:
-    meta = read_json_object(d / "frame.json")
-    files = meta.get("files") if meta else None
-    if not isinstance(files, dict) or not files:
-        return False
-    try:
-        return all(isinstance(r, dict) and (d / n).stat().st_size == r.get("bytes") for n, r in files.items())
-    except OSError:
-        return False
-
-
-def _unit_complete(out: Path, frames: int) -> bool:
-    """A dataset whose manifest claims ``frames`` frames, each complete on disk (sizes as recorded)."""
-    m = read_json_object(out / "manifest.json")
-    if not m or m.get("format") != "simsensors-dataset/1" or m.get("frames") != frames:
-        return False
-    return all(_frame_complete(out / "frames" / f"{i:06d}") for i in range(frames))
 
 
 def _check_out(out: Path, job: Job) -> dict | None:
@@ -225,7 +206,7 @@ def generate(job, out, executor="local", workers: int | None = None, address: st
         pending = []
         prog = _Progress(progress, len(units), len(units) * job.frames, 0)
         for i, u in enumerate(units):
-            if _unit_complete(out / u["dataset"], job.frames):
+            if dataset_complete(out / u["dataset"], job.frames):
                 if u["status"] != "done":
                     u.update(status="done", error=None)
                 run["skipped"] += 1
